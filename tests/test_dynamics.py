@@ -1,0 +1,77 @@
+"""The analytic model (CasADi) against the MuJoCo environment: one physics, two implementations."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from twinbody_gym import posture
+from twinbody_gym.dynamics import TwinBodyDynamics
+from twinbody_gym.envs import TwinBodyEnv
+from twinbody_gym.params import TwinBodyParams
+
+
+def mujoco_fall(env: TwinBodyEnv, actions: np.ndarray):
+    """Torques (N·m) and durations of each env step until landing, the final obs, and whether a hinge
+    limit was ever active (the analytic model has no limit forces)."""
+    taus, dts, limited = [], [], False
+    t_prev = 0.0
+    for a in actions:
+        obs, _, terminated, _, _ = env.step(a)
+        taus.append(np.clip(a, -1, 1) * env.params.tau_max)
+        dts.append(env.data.time - t_prev)
+        t_prev = env.data.time
+        limited |= bool(np.any(env.data.efc_type[: env.data.nefc] == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT))
+        if terminated:
+            return np.array(taus), np.array(dts), obs, limited
+    raise AssertionError("no landing")
+
+
+# Drops and torque sequences that keep both hinges inside their ranges for the whole fall.
+CASES = [(4, 0.3), (7, 1.0), (18, 1.0), (37, 0.3)]
+
+
+@pytest.mark.parametrize(("seed", "scale"), CASES)
+def test_analytic_model_agrees_with_mujoco_over_a_full_fall(seed, scale):
+    env = TwinBodyEnv()
+    env.reset(seed=seed)
+    actions = np.random.default_rng(seed).uniform(-scale, scale, size=(300, 2))
+    taus, dts, obs, limited = mujoco_fall(env, actions)
+    assert not limited, "pick a drop that stays off the hinge limits"
+    dyn = TwinBodyDynamics(env.params, rk4_substeps=10)
+    xs = dyn.simulate(dyn.state_from_posture(env.drop.posture), taus, dts)
+    R_mj = obs[0:9].reshape(3, 3)
+    # The L-body really turned, so agreement is not trivial.
+    assert math.degrees(posture.geodesic_angle(posture.euler123_to_matrix(env.drop.posture[:3]), R_mj)) > 10
+    assert math.degrees(posture.geodesic_angle(dyn.orientation(xs[-1]), R_mj)) < 0.1
+    np.testing.assert_allclose(np.degrees(xs[-1][4:6]), np.degrees(obs[15:17]), atol=0.1)
+    np.testing.assert_allclose(xs[-1][6:9], obs[9:12], atol=1e-3)  # ω_L (rad/s)
+    # Both conserve zero angular momentum.
+    H = np.array([np.asarray(dyn.angular_momentum(x)).ravel() for x in xs])
+    spin = np.abs(np.asarray(dyn.mass_matrix(xs[-1][4:6]))[0:3, 0:3] @ xs[-1][6:9]).max()
+    assert np.abs(H).max() < 1e-7 * max(spin, 1e-6)
+
+
+def test_mass_matrix_is_symmetric_positive_definite_and_matches_the_plates():
+    p = TwinBodyParams()
+    dyn = TwinBodyDynamics(p)
+    for theta in ([0.0, 0.0], [math.pi, 0.0], [1.0, -0.7]):
+        M = np.asarray(dyn.mass_matrix(theta))
+        np.testing.assert_allclose(M, M.T, atol=1e-18)
+        assert np.all(np.linalg.eigvalsh(M) > 0)
+    # Open flat, spinning as one rigid body about Z: I_zz of both plates + 2 m (l/2)².
+    M = np.asarray(dyn.mass_matrix([0.0, 0.0]))
+    assert M[2, 2] == pytest.approx(2 * p.inertia[2] + 2 * p.mass * p.com_offset**2)
+    # Closed (CoMs coincide): about any axis just the two plates' own inertia.
+    M = np.asarray(dyn.mass_matrix([math.pi, 0.0]))
+    np.testing.assert_allclose(np.diag(M)[0:3], 2 * np.array(p.inertia), rtol=1e-12)
+
+
+def test_zero_torque_from_rest_stays_at_rest():
+    dyn = TwinBodyDynamics()
+    x0 = dyn.state_from_posture(np.radians([10, 20, 30, 40, 50]))
+    xs = dyn.simulate(x0, np.zeros((50, 2)), 0.01)
+    np.testing.assert_allclose(xs[-1], x0, atol=1e-15)

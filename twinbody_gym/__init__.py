@@ -1,0 +1,25 @@
+"""twinbody_gym: landing-posture control of a falling twin-body device (a flip phone).
+
+Importing the package registers the Gymnasium environments:
+
+* ``TwinBody-v0``: random drops (0.5-1.8 m, any orientation), target: battery face down;
+* ``TwinBody-Case1-v0`` and ``TwinBody-Case2-v0``: the paper's Table I cases.
+"""
+
+from gymnasium.envs.registration import register
+
+from twinbody_gym.params import TwinBodyParams
+
+__version__ = "0.1.0"
+
+#: Registered environment ids.
+ENV_IDS = ("TwinBody-v0", "TwinBody-Case1-v0", "TwinBody-Case2-v0")
+_ENTRY_POINT = "twinbody_gym.envs.twinbody_v0:TwinBodyEnv"
+# 300 decisions at 100 Hz is 3 s, a 44 m drop: landing always comes first for the default heights.
+MAX_EPISODE_STEPS = 300
+
+register(id="TwinBody-v0", entry_point=_ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS)
+register(id="TwinBody-Case1-v0", entry_point=_ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS, kwargs={"case": 1})
+register(id="TwinBody-Case2-v0", entry_point=_ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS, kwargs={"case": 2})
+
+__all__ = ["ENV_IDS", "TwinBodyParams", "__version__"]

@@ -1,0 +1,100 @@
+"""Drops: the paper's Table I cases and the random-drop distribution of ``TwinBody-v0``.
+
+A :class:`Drop` is everything that defines one episode: release height, initial posture and rates
+in the paper's coordinates ``q = [θL1, θL2, θL3, θR1, θR2]`` (Eq. 11), and the landing target.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from twinbody_gym import posture
+from twinbody_gym.params import TwinBodyParams
+from twinbody_gym.posture import Array
+from twinbody_gym.targets import FACE_NORMALS, Target, face_target, orientation_target
+
+#: Release heights of random drops (m): damage above 0.5 m, phones are held at 1.3-1.8 m (Sec. IV).
+RANDOM_HEIGHT_RANGE = (0.5, 1.8)
+
+
+@dataclass(frozen=True)
+class Drop:
+    """One drop.
+
+    Attributes:
+        height: height of the combined centre of mass at release, ``h0`` (m).
+        posture: ``q = [θL1, θL2, θL3, θR1, θR2]`` at release (rad).
+        velocity: ``q̇`` at release (rad/s); zeros for the paper's cases (release at rest).
+        target: the landing target.
+    """
+
+    height: float
+    posture: Array
+    velocity: Array = field(default_factory=lambda: np.zeros(5))
+    target: Target = field(default_factory=lambda: face_target("back"))
+
+    @property
+    def at_rest(self) -> bool:
+        """True if released with zero velocities (so zero angular momentum)."""
+        return bool(np.all(self.velocity == 0.0))
+
+
+def _deg(values: list[float]) -> Array:
+    return np.radians(np.asarray(values, dtype=float))
+
+
+#: Table I: release height (m), initial q and desired q (degrees in the paper, radians here).
+TABLE_I: dict[int, dict[str, object]] = {
+    1: {"height": 1.5, "initial": _deg([19.4, 30.6, 21.7, 40.7, -82.6]), "desired": _deg([1, 1, 1, 90.1, 0])},
+    2: {"height": 1.3, "initial": _deg([136.8, -0.6, -7.4, 85.0, -25.5]), "desired": _deg([89.1, 1, 1, 180.4, 0])},
+}
+
+
+def case_target(case: int) -> Target:
+    """Desired L-body orientation of a Table I case (Ψ constrains θL1..3, Eq. 29)."""
+    if case not in TABLE_I:
+        raise ValueError(f"unknown case {case!r}; the paper's Table I has cases {sorted(TABLE_I)}")
+    return orientation_target(TABLE_I[case]["desired"][:3], name=f"case{case}")  # type: ignore[index]
+
+
+def case_drop(case: int) -> Drop:
+    """The drop of a Table I case, exactly as printed (released at rest)."""
+    target = case_target(case)
+    row = TABLE_I[case]
+    return Drop(height=float(row["height"]), posture=np.array(row["initial"]), target=target)  # type: ignore[arg-type]
+
+
+def resolve_target(target: str | ArrayLike | Target) -> Target:
+    """A :class:`Target` from a face name, ``"case1"``/``"case2"``, or three angles ``θL1..3`` (rad)."""
+    if isinstance(target, Target):
+        return target
+    if isinstance(target, str):
+        if target in FACE_NORMALS:
+            return face_target(target)
+        if target in ("case1", "case2"):
+            return case_target(int(target[-1]))
+        raise ValueError(
+            f"unknown target {target!r}; use a face {sorted(FACE_NORMALS)}, 'case1', 'case2' or 3 angles (rad)"
+        )
+    return orientation_target(np.asarray(target, dtype=float))
+
+
+def random_drop(
+    rng: np.random.Generator,
+    params: TwinBodyParams,
+    target: Target | None = None,
+    height_range: tuple[float, float] = RANDOM_HEIGHT_RANGE,
+) -> Drop:
+    """A drop of the ``TwinBody-v0`` distribution.
+
+    Height uniform in ``height_range``, L-body orientation uniform over SO(3) (a normalised
+    Gaussian quaternion), hinge angles uniform in their ranges, released at rest.
+    """
+    height = rng.uniform(*height_range)
+    quat = rng.normal(size=4)
+    theta_L = posture.matrix_to_euler123(posture.quat_to_matrix(quat))
+    theta_R = [rng.uniform(*params.theta_R1_range), rng.uniform(*params.theta_R2_range)]
+    return Drop(height=float(height), posture=np.r_[theta_L, theta_R], target=target or face_target("back"))

@@ -1,0 +1,175 @@
+"""An analytic model of the twin-body system, independent of MuJoCo (CasADi expressions).
+
+The paper writes the Lagrange-Euler equations in the five Euler angles ``q`` (Eq. 9-12,
+``M(q) q̈ + C(q, q̇) + D q̇ = T``). We use the equivalent *free-floating* (reduced) form, which has
+no Euler singularity: the L-body orientation is a unit quaternion ``quat_L`` and its rate the body
+angular velocity ``ω_L`` (Eq. 7 maps Euler rates to it). With ``ν = [ω_L, θ̇R1, θ̇R2]`` the
+kinetic energy about the combined centre of mass (Eq. 9 without the CoM's own motion) is
+
+    T(θR, ν) = ½ ω_Lᵀ I ω_L + ½ ω_Rᵀ I ω_R + ½ μ |ω_L × ρ + (∂ρ/∂θR) θ̇R|² = ½ νᵀ M(θR) ν,
+
+``μ = m/2`` the reduced mass of the two bodies, ``ρ(θR) = r_R - r_L`` in the L frame and
+``ω_R = R_LRᵀ ω_L + Ry(θR2)ᵀ [θ̇R1, 0, 0] + [0, θ̇R2, 0]`` (Eq. 8). Gravity moves only the CoM
+(``h0 - g t²/2``) and exerts no torque about it, so it drops out (Eq. 10 is constant in ``q``).
+The equations of motion (Lagrange-Poincaré, i.e. Eq. 11 in these coordinates) are
+
+    d/dt ∂T/∂ω_L = ∂T/∂ω_L × ω_L                    (angular momentum conserved in the world)
+    d/dt ∂T/∂θ̇R - ∂T/∂θR = τ - D θ̇R                 (τ = [τx, τy], Eq. 12)
+    quat_L' = ½ quat_L ⊗ [0, ω_L]
+
+State ``x = [quat_L (4), θR (2), ω_L (3), θ̇R (2)]`` (11 numbers). Everything is built from the same
+:class:`~twinbody_gym.params.TwinBodyParams` as the MJCF.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike
+
+from twinbody_gym import posture
+from twinbody_gym.params import TwinBodyParams
+from twinbody_gym.posture import Array
+
+NX = 11  # state size
+NU = 2  # input size
+
+
+def _rx(a: ca.SX) -> ca.SX:
+    c, s = ca.cos(a), ca.sin(a)
+    return ca.vertcat(ca.horzcat(1, 0, 0), ca.horzcat(0, c, -s), ca.horzcat(0, s, c))
+
+
+def _ry(a: ca.SX) -> ca.SX:
+    c, s = ca.cos(a), ca.sin(a)
+    return ca.vertcat(ca.horzcat(c, 0, s), ca.horzcat(0, 1, 0), ca.horzcat(-s, 0, c))
+
+
+def quat_multiply(p: ca.SX, q: ca.SX) -> ca.SX:
+    """Hamilton product ``p ⊗ q`` of quaternions ``[w, x, y, z]``."""
+    pw, pv = p[0], p[1:4]
+    qw, qv = q[0], q[1:4]
+    return ca.vertcat(pw * qw - ca.dot(pv, qv), pw * qv + qw * pv + ca.cross(pv, qv))
+
+
+def quat_to_matrix_sx(q: ca.SX) -> ca.SX:
+    """Rotation matrix of a (not necessarily unit) quaternion, as a CasADi expression."""
+    q = q / ca.norm_2(q)
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return ca.vertcat(
+        ca.horzcat(1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        ca.horzcat(2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        ca.horzcat(2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+    )
+
+
+class TwinBodyDynamics:
+    """The analytic model: ``ẋ = f(x, τ)`` and an RK4 integrator, as CasADi functions.
+
+    Example::
+
+        dyn = TwinBodyDynamics(TwinBodyParams())
+        x0 = dyn.state_from_posture(q0)            # q0 in the paper's angles (rad)
+        x1 = dyn.simulate(x0, taus, dt=0.01)       # piecewise-constant torques (N·m)
+    """
+
+    def __init__(self, params: TwinBodyParams | None = None, rk4_substeps: int = 2) -> None:
+        self.params = params or TwinBodyParams()
+        if rk4_substeps < 1:
+            raise ValueError(f"rk4_substeps must be >= 1, got {rk4_substeps!r}")
+        self.rk4_substeps = rk4_substeps
+
+    # ------------------------------------------------------------------ the model
+    @cached_property
+    def _symbols(self) -> dict[str, ca.SX]:
+        p = self.params
+        theta = ca.SX.sym("theta_R", 2)
+        nu = ca.SX.sym("nu", 5)
+        omega_L, theta_dot = nu[0:3], nu[3:5]
+        I = ca.diag(ca.DM(p.inertia))
+        R_LR = _rx(theta[0]) @ _ry(theta[1])
+        c = ca.DM([0.0, p.com_offset, 0.0])
+        rho = c + R_LR @ c  # from L's CoM to R's CoM, in the L frame (joint at (0, l/2, 0))
+        rho_dot = ca.jtimes(rho, theta, theta_dot)
+        omega_R = R_LR.T @ omega_L + _ry(theta[1]).T @ ca.vertcat(theta_dot[0], 0, 0) + ca.vertcat(0, theta_dot[1], 0)
+        mu = p.mass / 2.0
+        v_rel = ca.cross(omega_L, rho) + rho_dot
+        T = 0.5 * ca.dot(omega_L, I @ omega_L) + 0.5 * ca.dot(omega_R, I @ omega_R) + 0.5 * mu * ca.dot(v_rel, v_rel)
+        M = ca.hessian(T, nu)[0]
+        return {"theta": theta, "nu": nu, "T": T, "M": M, "rho": rho}
+
+    @cached_property
+    def mass_matrix(self) -> ca.Function:
+        """``M(θR)`` (5×5, kg·m²): the kinetic energy is ``½ νᵀ M ν``."""
+        s = self._symbols
+        return ca.Function("M", [s["theta"]], [ca.substitute(s["M"], s["nu"], ca.DM.zeros(5))], ["theta_R"], ["M"])
+
+    @cached_property
+    def f(self) -> ca.Function:
+        """``ẋ = f(x, τ)``, τ in N·m (not clipped)."""
+        s = self._symbols
+        theta, nu, T, M = s["theta"], s["nu"], s["T"], s["M"]  # M depends on θR only
+        quat = ca.SX.sym("quat", 4)
+        tau = ca.SX.sym("tau", NU)
+        omega, theta_dot = nu[0:3], nu[3:5]
+        p_body = M[0:3, :] @ nu  # angular momentum about the CoM, in the L frame
+        Mdot_nu = ca.jtimes(M @ nu, theta, theta_dot)  # Σ_k ∂M/∂θ_k θ̇_k ν (ν held fixed)
+        rhs = ca.vertcat(ca.cross(p_body, omega), ca.gradient(T, theta) + tau - self.params.joint_damping * theta_dot)
+        nu_dot = ca.solve(M, rhs - Mdot_nu)
+        quat_dot = 0.5 * quat_multiply(quat, ca.vertcat(0, omega))
+        x = ca.vertcat(quat, theta, nu)
+        return ca.Function("f", [x, tau], [ca.vertcat(quat_dot, theta_dot, nu_dot)], ["x", "tau"], ["x_dot"])
+
+    @cached_property
+    def step(self) -> ca.Function:
+        """``x(t + dt)`` from ``x(t)`` under constant ``τ``: ``rk4_substeps`` RK4 steps."""
+        x = ca.SX.sym("x", NX)
+        tau = ca.SX.sym("tau", NU)
+        dt = ca.SX.sym("dt")
+        h = dt / self.rk4_substeps
+        xk = x
+        for _ in range(self.rk4_substeps):
+            k1 = self.f(xk, tau)
+            k2 = self.f(xk + h / 2 * k1, tau)
+            k3 = self.f(xk + h / 2 * k2, tau)
+            k4 = self.f(xk + h * k3, tau)
+            xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return ca.Function("step", [x, tau, dt], [xk], ["x", "tau", "dt"], ["x_next"])
+
+    @cached_property
+    def angular_momentum(self) -> ca.Function:
+        """Angular momentum about the combined CoM in the world frame (kg·m²/s), from ``x``."""
+        x = ca.SX.sym("x", NX)
+        M = self.mass_matrix(x[4:6])
+        p_body = M[0:3, :] @ x[6:11]
+        return ca.Function("H", [x], [quat_to_matrix_sx(x[0:4]) @ p_body], ["x"], ["H"])
+
+    # ------------------------------------------------------------------ numeric helpers
+    def state_from_posture(self, q: ArrayLike, q_dot: ArrayLike | None = None) -> Array:
+        """``x`` from the paper's ``q`` (rad) and ``q̇`` (rad/s) (Eq. 7 for ω_L)."""
+        q = np.asarray(q, dtype=float)
+        q_dot = np.zeros(5) if q_dot is None else np.asarray(q_dot, dtype=float)
+        quat = posture.matrix_to_quat(posture.euler123_to_matrix(q[:3]))
+        omega = posture.euler_rates_to_body_rates(q[:3], q_dot[:3])
+        return np.r_[quat, q[3:5], omega, q_dot[3:5]]
+
+    def simulate(self, x0: ArrayLike, taus: ArrayLike, dt: float | ArrayLike) -> Array:
+        """States after each of the piecewise-constant torques ``taus`` (n×2, N·m); shape (n+1, 11).
+
+        ``dt`` is one period for all, or one per torque (the last may be shorter, as at landing).
+        """
+        taus = np.atleast_2d(np.asarray(taus, dtype=float))
+        dts = np.broadcast_to(np.asarray(dt, dtype=float), (len(taus),))
+        xs = [np.asarray(x0, dtype=float)]
+        for tau, h in zip(taus, dts):
+            x = np.asarray(self.step(xs[-1], tau, h)).ravel()
+            x[0:4] /= np.linalg.norm(x[0:4])  # keep the quaternion on the unit sphere
+            xs.append(x)
+        return np.array(xs)
+
+    @staticmethod
+    def orientation(x: ArrayLike) -> Array:
+        """``R_L`` (world-from-body) of a state."""
+        return posture.quat_to_matrix(np.asarray(x, dtype=float)[0:4])

@@ -1,0 +1,5 @@
+"""Gymnasium environments of the package (one per file, as in Gymnasium's MuJoCo envs)."""
+
+from twinbody_gym.envs.twinbody_v0 import TwinBodyEnv
+
+__all__ = ["TwinBodyEnv"]

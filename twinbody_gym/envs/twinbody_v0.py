@@ -1,0 +1,507 @@
+"""The twin-body landing-posture environment (MuJoCo)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from twinbody_gym import posture
+from twinbody_gym.cases import RANDOM_HEIGHT_RANGE, Drop, case_drop, random_drop, resolve_target
+from twinbody_gym.model import ACTUATOR_NAMES, BODY_NAMES, build_model
+from twinbody_gym.params import TwinBodyParams
+from twinbody_gym.success import landing_success
+from twinbody_gym.targets import FACE_NORMALS, Target
+
+DEFAULT_CAMERA_CONFIG = {"distance": 0.6, "elevation": -20.0, "azimuth": 135.0, "trackbodyid": 1, "lookat": np.zeros(3)}
+
+_OPTION_KEYS = frozenset({"posture", "velocity", "height", "target"})
+# Sign pattern of each of a box's 8 vertices, and the face names they lie on.
+_VERTEX_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+_AXIS_FACE = {
+    (axis, sign): name
+    for name, normal in FACE_NORMALS.items()
+    for axis, sign in [(int(np.argmax(np.abs(normal))), int(np.sign(normal[int(np.argmax(np.abs(normal)))])))]
+}
+_FEATURE = {1: "face", 2: "edge", 3: "corner"}
+
+
+class TwinBodyEnv(gym.Env):
+    r"""
+    ## Description
+
+    A flip phone, modelled as the paper's twin-body system: two identical rectangular plates, the
+    **L-body** and the **R-body**, joined at one short edge by a 2-DOF active joint
+    (``θR1`` about ``X_L``, then ``θR2`` about ``Y_R``, Eq. 3). It is released at rest and falls
+    freely; gravity exerts no torque about its centre of mass, so its total angular momentum stays
+    zero. Only the two joint torques act, yet by moving the halves the L-body can be turned, like a
+    falling cat. The goal: land with the L-body in the target posture, with all rates near zero,
+    spending as little torque energy as possible (the paper's Eq. 31).
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)``. Values outside ``[-1, 1]`` are clipped; a NaN or infinite action
+    raises ``ValueError``. The torques are the action times ``tau_max``.
+
+    | Num | Action                                   | Min | Max | Joint      | Unit        |
+    |-----|------------------------------------------|-----|-----|------------|-------------|
+    | 0   | ``τx / tau_max``, torque about ``X_L``   | -1  | 1   | theta_R1   | (N·m)/tau_max |
+    | 1   | ``τy / tau_max``, torque about ``Y_R``   | -1  | 1   | theta_R2   | (N·m)/tau_max |
+
+    ## Observation Space
+
+    ``Box(low, high, (32,), float64)``, bounded by ±1 for the matrix entries (0-8, 22-30), [0, 1] for
+    the flag (31), unbounded elsewhere: what a controller on the device can know (an IMU on the
+    L-body integrated from the hold before the drop, two joint encoders, the drop time since
+    release) and the target, so that one policy can serve several targets.
+
+    | Num   | Observation                                                            | Unit   |
+    |-------|------------------------------------------------------------------------|--------|
+    | 0-8   | ``R_L``: L-body orientation (world-from-body matrix, row-major)        | -      |
+    | 9-11  | ``ω_L``: L-body angular velocity in the L frame                        | rad/s  |
+    | 12-14 | ``ω_R``: R-body angular velocity in the R frame                        | rad/s  |
+    | 15-16 | ``θR1, θR2``: hinge angles                                             | rad    |
+    | 17-18 | ``θ̇R1, θ̇R2``: hinge rates                                              | rad/s  |
+    | 19    | height of the combined centre of mass above the ground                 | m      |
+    | 20    | vertical speed of the centre of mass (negative falling)                | m/s    |
+    | 21    | time to landing if the posture were frozen now                         | s      |
+    | 22-30 | ``R_target``: a target L-body orientation (row-major)                  | -      |
+    | 31    | 1 if the target is yaw-free (a face target), else 0                    | -      |
+
+    ## Rewards
+
+    Per step, ``reward = reward_energy + reward_posture``:
+
+    - ``reward_energy = -τᵀ K τ · Δt``: torque energy, ``K = energy_weight`` (1/(N²·m²·s));
+      by default ``K = I / (tau_max² · 1 s)``, so full torque on both motors through a 0.55 s fall
+      costs 1.1.
+    - ``reward_posture`` (landing step only) ``= -orientation_weight · e - velocity_weight · |ω|``:
+      ``e`` the orientation error to the target (rad), ``|ω|`` the norm of
+      ``[ω_L, ω_R, θ̇R1, θ̇R2]`` (rad/s).
+
+    Both components, the torque energy in SI (``torque_energy``, N²·m²·s) and its running total are
+    in ``info`` at every step.
+
+    ## Starting State
+
+    ``TwinBody-v0``: release height of the centre of mass uniform in ``height_range`` (0.5-1.8 m),
+    L-body orientation uniform over SO(3), hinge angles uniform in their ranges, all velocities zero.
+    ``TwinBody-Case1-v0`` / ``TwinBody-Case2-v0``: the paper's Table I, exactly. Any drop can be
+    replayed with ``reset(options={"posture": q, "velocity": q̇, "height": h0, "target": t})``:
+    ``q = [θL1, θL2, θL3, θR1, θR2]`` (rad, Eq. 11), ``q̇`` (rad/s, Euler-angle and hinge rates),
+    ``h0`` (m), ``t`` a face name (``"back"``, ``"front"``...), ``"case1"``, ``"case2"`` or three
+    angles ``θL1..3`` (rad). The centre of mass starts at rest over the origin.
+
+    ## Episode End
+
+    - Termination: the landing instant, the first contact of either body with the ground. The
+      physics step that crosses the ground is re-integrated in secant steps to the touchdown
+      instant (within about a microsecond), so the landing may fall inside a control step; no
+      contact force ever acts.
+    - Truncation: 300 steps (3 s, a drop of 44 m) by the registered ``TimeLimit``.
+
+    On the landing step ``info`` holds ``is_success`` (:func:`twinbody_gym.success.landing_success`),
+    ``orientation_error_deg``, ``omega_L`` and ``omega_R`` (angular speeds, rad/s), ``theta_R_dot``
+    (rad/s), ``max_rate`` (rad/s), ``landing_time`` (s), ``contact_body`` (``"L"`` or ``"R"``),
+    ``contact_faces`` (names of the faces that the first contact lies on) and ``contact_feature``
+    (``"face"``, ``"edge"`` or ``"corner"``: vertices within ``contact_tolerance`` of the lowest).
+    Every earlier step has ``is_success = False``.
+
+    ## Arguments
+
+    | Argument             | Default           | Meaning                                                     |
+    |----------------------|-------------------|-------------------------------------------------------------|
+    | ``case``             | ``None``          | 1 or 2: the paper's Table I drop instead of random drops    |
+    | ``target``           | ``"back"``        | target of random drops (face name, ``"case1"``, 3 angles)   |
+    | ``height_range``     | ``(0.5, 1.8)``    | release heights of random drops (m)                         |
+    | ``control_frequency``| ``100``           | decisions per second (Hz); must divide ``1/timestep``       |
+    | ``energy_weight``    | ``None``          | ``K`` (2 numbers, 1/(N²·m²·s)); ``None``: ``1/tau_max²``    |
+    | ``orientation_weight``| ``1.0``          | weight of the landing orientation error (1/rad)             |
+    | ``velocity_weight``  | ``0.1``           | weight of the landing rates (s/rad)                         |
+    | ``contact_tolerance``| ``1e-3``          | height band (m) that names the landing face/edge/corner     |
+    | ``params``           | ``TwinBodyParams()`` | all physical parameters                                  |
+    | ``**physics``        |                   | any :class:`TwinBodyParams` field, e.g. ``tau_max=2e-3``    |
+    | ``render_mode``      | ``None``          | ``"human"``, ``"rgb_array"`` or ``"depth_array"``           |
+    | ``width, height``    | ``480, 480``      | rendered image size (pixels)                                |
+    | ``camera_name``      | ``"track"``       | camera that follows the centre of mass (``None``: free cam) |
+
+    ## Version History
+
+    - v0: initial release.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 100}
+
+    def __init__(
+        self,
+        case: int | None = None,
+        target: str | Any = "back",
+        height_range: tuple[float, float] = RANDOM_HEIGHT_RANGE,
+        control_frequency: float = 100.0,
+        energy_weight: Any = None,
+        orientation_weight: float = 1.0,
+        velocity_weight: float = 0.1,
+        contact_tolerance: float = 1e-3,
+        params: TwinBodyParams | None = None,
+        render_mode: str | None = None,
+        width: int = 480,
+        height: int = 480,
+        camera_name: str | None = "track",
+        **physics: Any,
+    ) -> None:
+        self.params = (params or TwinBodyParams()).replace(**physics) if physics else (params or TwinBodyParams())
+        p = self.params
+        if case is not None and case not in (1, 2):
+            raise ValueError(f"case must be 1, 2 or None, got {case!r}")
+        self.case = case
+        self.default_target: Target = case_drop(case).target if case else resolve_target(target)
+        lo, hi = (float(v) for v in height_range)
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+            raise ValueError(f"height_range must be (low, high) with 0 < low <= high, got {height_range!r}")
+        self.height_range = (lo, hi)
+        if not (math.isfinite(control_frequency) and control_frequency > 0):
+            raise ValueError(f"control_frequency must be > 0, got {control_frequency!r}")
+        frame_skip = round(1.0 / (control_frequency * p.timestep))
+        if frame_skip < 1 or abs(frame_skip * p.timestep * control_frequency - 1.0) > 1e-9:
+            raise ValueError(
+                f"control_frequency {control_frequency!r} Hz must divide the physics rate 1/timestep = {1 / p.timestep:g} Hz"
+            )
+        self.frame_skip = frame_skip
+        if energy_weight is None:
+            energy_weight = np.full(2, 1.0 / p.tau_max**2)
+        self.energy_weight = np.broadcast_to(np.asarray(energy_weight, dtype=float), (2,)).copy()
+        self.energy_weight.flags.writeable = False
+        if not np.all(np.isfinite(self.energy_weight)) or np.any(self.energy_weight < 0):
+            raise ValueError(f"energy_weight must be finite and >= 0, got {energy_weight!r}")
+        for name, value in (("orientation_weight", orientation_weight), ("velocity_weight", velocity_weight)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if not (math.isfinite(contact_tolerance) and contact_tolerance >= 0):
+            raise ValueError(f"contact_tolerance must be finite and >= 0, got {contact_tolerance!r}")
+        self.orientation_weight = float(orientation_weight)
+        self.velocity_weight = float(velocity_weight)
+        self.contact_tolerance = float(contact_tolerance)
+
+        self.model = build_model(p)
+        self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
+        self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
+        self.data = mujoco.MjData(self.model)
+        self._body_L, self._body_R = (self.model.body(name).id for name in BODY_NAMES)
+        geom_ids = [self.model.geom(name).id for name in BODY_NAMES]
+        if geom_ids[1] != geom_ids[0] + 1:
+            raise RuntimeError(f"the MJCF must list the geoms L and R one after the other, got ids {geom_ids}")
+        self._geoms = slice(geom_ids[0], geom_ids[0] + 2)  # a slice: numpy views, no copies, per step
+        self._half_sizes = np.array([p.width, p.length, p.thickness]) / 2
+        self._vertices_local = _VERTEX_SIGNS * self._half_sizes
+        # No point of the device is farther from the centre of mass than this (m): the joint-to-CoM
+        # distance l/2 plus the half diagonal of a plate. Above it, no contact is possible.
+        self._reach = p.com_offset + 0.5 * float(np.linalg.norm([p.width, p.length, p.thickness]))
+
+        self.metadata = {**self.metadata, "render_fps": round(control_frequency)}
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(len(ACTUATOR_NAMES),), dtype=np.float32)
+        high = np.full(32, np.inf)
+        high[0:9] = high[22:32] = 1.0  # rotation-matrix entries and the yaw-free flag
+        low = -high
+        low[31] = 0.0
+        self.observation_space = spaces.Box(low, high, dtype=np.float64)
+
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self._renderer_args = (width, height, camera_name)
+        self.mujoco_renderer = None
+
+        self.drop: Drop | None = None
+        self.target: Target = self.default_target
+        self._energy_total = 0.0
+        self._landed = False
+        self._obs = np.zeros(32)
+        self._save = (np.zeros(self.model.nq), np.zeros(self.model.nv))
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def dt(self) -> float:
+        """Control period (s)."""
+        return self.model.opt.timestep * self.frame_skip
+
+    # ------------------------------------------------------------------ reset
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float64], dict]:
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - _OPTION_KEYS
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: {sorted(_OPTION_KEYS)}")
+        target = resolve_target(options["target"]) if "target" in options else self.default_target
+        base = (
+            case_drop(self.case) if self.case else random_drop(self.np_random, self.params, target, self.height_range)
+        )
+        self.drop = self._make_drop(base, options, target)
+        self.target = self.drop.target
+        self._obs[22:32] = np.r_[self.target.R.ravel(), float(self.target.yaw_free)]
+        self._energy_total = 0.0
+        self._landed = False
+        self._place(self.drop)
+        if self.render_mode == "human":
+            self.render()
+        info = {"height": self.drop.height, "posture": self.drop.posture.copy(), "target": self.target.name}
+        return self._get_obs(), info
+
+    def _make_drop(self, base: Drop, options: dict[str, Any], target: Target) -> Drop:
+        p = self.params
+        q = self._vector_option(options, "posture", base.posture)
+        qd = self._vector_option(options, "velocity", base.velocity)
+        for i, (name, (lo, hi)) in enumerate((("θR1", p.theta_R1_range), ("θR2", p.theta_R2_range))):
+            if not lo <= q[3 + i] <= hi:
+                raise ValueError(
+                    f"posture {name} = {float(q[3 + i])!r} rad is outside its range [{lo:.4g}, {hi:.4g}] rad"
+                )
+        h = options.get("height", base.height)
+        if not (isinstance(h, (int, float, np.floating)) and math.isfinite(h) and h > 0):
+            raise ValueError(f"height must be a finite number > 0 (m), got {h!r}")
+        return Drop(height=float(h), posture=q, velocity=qd, target=target)
+
+    @staticmethod
+    def _vector_option(options: dict[str, Any], key: str, default: NDArray[np.float64]) -> NDArray[np.float64]:
+        if key not in options:
+            return np.array(default, dtype=float)
+        try:
+            value = np.asarray(options[key], dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{key} must be 5 numbers, got {options[key]!r}") from None
+        if value.shape != (5,) or not np.all(np.isfinite(value)):
+            raise ValueError(f"{key} must be 5 finite numbers [θL1, θL2, θL3, θR1, θR2], got {options[key]!r}")
+        return value
+
+    def _place(self, drop: Drop) -> None:
+        """Set the MuJoCo state to ``drop``: CoM at (0, 0, h0) and at rest, rates as given."""
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        # Collision detection is off in flight: RK4's intermediate stages would otherwise apply
+        # contact forces inside the step that crosses the ground. Landing is found geometrically
+        # (the same vertex-below-plane test as MuJoCo's box-plane collision) and contacts are
+        # switched back on at the landing instant, so data.contact then holds the first contacts.
+        m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+        q, qd = drop.posture, drop.velocity
+        d.qpos[3:7] = posture.matrix_to_quat(posture.euler123_to_matrix(q[:3]))
+        d.qpos[7:9] = q[3:5]
+        d.qvel[3:6] = posture.euler_rates_to_body_rates(q[:3], qd[:3])
+        d.qvel[6:8] = qd[3:5]
+        mujoco.mj_forward(m, d)
+        mujoco.mj_subtreeVel(m, d)
+        # A rigid shift of L's free joint moves the whole device: put the CoM at h0 and at rest.
+        d.qpos[0:3] += np.array([0.0, 0.0, drop.height]) - d.subtree_com[self._body_L]
+        d.qvel[0:3] -= d.subtree_linvel[self._body_L]
+        mujoco.mj_forward(m, d)
+        mujoco.mj_subtreeVel(m, d)
+        lowest = self._lowest_point()[0]
+        if lowest <= 0.0:
+            raise ValueError(
+                f"height {drop.height!r} m is too low for this posture: the device would start "
+                f"{-lowest * 1000:.1f} mm below the ground"
+            )
+
+    # ------------------------------------------------------------------ step
+    def step(self, action: Any) -> tuple[NDArray[np.float64], float, bool, bool, dict[str, Any]]:
+        if self.drop is None:
+            raise RuntimeError("call reset() before step()")
+        if self._landed:
+            raise RuntimeError("the device has landed: call reset() before step()")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2,):
+            raise ValueError(f"action must have shape (2,), got shape {a.shape}: {action!r}")
+        a0, a1 = float(a[0]), float(a[1])
+        if not (math.isfinite(a0) and math.isfinite(a1)):
+            raise ValueError(f"action must be finite, got {action!r}")
+        m, d = self.model, self.data
+        tau_max = self.params.tau_max
+        tau0, tau1 = min(max(a0, -1.0), 1.0) * tau_max, min(max(a1, -1.0), 1.0) * tau_max
+        d.ctrl[0], d.ctrl[1] = tau0, tau1
+        t0 = d.time
+        # No contact is possible while the CoM stays higher than the device's reach, and the CoM
+        # height is exact in free fall: take those physics steps in one call, the rest one by one.
+        safe = self._contact_free_steps()
+        if safe >= self.frame_skip:
+            mujoco.mj_step(m, d, nstep=self.frame_skip)
+        else:
+            if safe > 0:
+                mujoco.mj_step(m, d, nstep=safe)
+            self._landed = self._step_until_contact(self.frame_skip - safe)
+        if self._landed:
+            m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        mujoco.mj_forward(m, d)
+        mujoco.mj_subtreeVel(m, d)
+
+        elapsed = d.time - t0
+        energy = (tau0 * tau0 + tau1 * tau1) * elapsed
+        self._energy_total += energy
+        K = self.energy_weight
+        reward_energy = -(K[0] * tau0 * tau0 + K[1] * tau1 * tau1) * elapsed
+        obs = self._get_obs()
+        if not math.isfinite(obs.sum()):
+            raise RuntimeError(
+                f"the simulation diverged (non-finite state) at t = {d.time:.4f} s: qpos={d.qpos}, qvel={d.qvel}"
+            )
+        info: dict[str, Any] = {
+            "reward_energy": reward_energy,
+            "reward_posture": 0.0,
+            "torque_energy": energy,
+            "torque_energy_total": self._energy_total,
+            "time": d.time,
+            "is_success": False,
+        }
+        reward = reward_energy
+        if self._landed:
+            info.update(self._landing_info(obs))
+            reward += info["reward_posture"]
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, self._landed, False, info
+
+    def _contact_free_steps(self) -> int:
+        """How many physics steps from now the device surely stays clear of the ground."""
+        d, h, g = self.data, self.model.opt.timestep, self.params.gravity
+        z = d.subtree_com[self._body_L, 2] - self._reach - 1e-3
+        vz = d.subtree_linvel[self._body_L, 2]
+        if z <= 0.0:
+            return 0
+        # Solve z + vz t - g t²/2 = 0 for the first t > 0 (free fall of the CoM).
+        t = (vz + math.sqrt(vz * vz + 2.0 * g * z)) / g
+        return int(t / h)
+
+    def _step_until_contact(self, nstep: int) -> bool:
+        """Step up to ``nstep`` physics steps; stop at the first ground contact (True if it happened)."""
+        m, d = self.model, self.data
+        for _ in range(nstep):
+            qpos, qvel, time = d.qpos.copy(), d.qvel.copy(), d.time
+            before = self._lowest_height()
+            mujoco.mj_step(m, d)
+            mujoco.mj_kinematics(m, d)
+            after = self._lowest_height()
+            if after <= 0.0:
+                d.qpos[:], d.qvel[:], d.time = qpos, qvel, time
+                self._integrate_to_contact(before, after)
+                return True
+        return False
+
+    def _integrate_to_contact(self, before: float, after: float) -> None:
+        """From a state ``before`` m above the ground, one step ahead of which the device is ``after``
+        (<= 0) m below it, integrate to the touchdown instant by secant steps (a few µs of error)."""
+        m, d = self.model, self.data
+        h = m.opt.timestep
+        remaining = h
+        try:
+            for _ in range(20):
+                # Secant estimate of the time to touchdown, plus 0.1 µs so the step lands just past it.
+                dt = min(remaining, remaining * before / (before - after) + 1e-7)
+                m.opt.timestep = dt
+                mujoco.mj_step(m, d)
+                mujoco.mj_kinematics(m, d)
+                remaining -= dt
+                low = self._lowest_height()
+                if low <= 0.0 or remaining <= 0.0:
+                    return
+                before = low
+        finally:
+            m.opt.timestep = h
+
+    # ------------------------------------------------------------------ observation and landing
+    def _get_obs(self) -> NDArray[np.float64]:
+        d, obs = self.data, self._obs
+        R_L, R_R = d.xmat[self._body_L], d.xmat[self._body_R]
+        obs[0:9] = R_L
+        obs[9:12] = d.qvel[3:6]  # the free joint's angular velocity is in the body frame
+        obs[12:15] = R_R.reshape(3, 3).T @ d.cvel[self._body_R, 0:3]  # cvel's rotation part is in the world frame
+        obs[15:17] = d.qpos[7:9]
+        obs[17:19] = d.qvel[6:8]
+        com_z = d.subtree_com[self._body_L, 2]
+        vz = d.subtree_linvel[self._body_L, 2]
+        g = self.params.gravity
+        h_low = max(self._lowest_height(), 0.0)
+        obs[19:22] = com_z, vz, (vz + math.sqrt(vz * vz + 2.0 * g * h_low)) / g
+        return obs.copy()
+
+    def _vertex_heights(self) -> NDArray[np.float64]:
+        """World heights (m) of the 8 vertices of each plate, shape (2, 8): row 0 L, row 1 R."""
+        d, geoms = self.data, self._geoms
+        # Third row of each geom's rotation matrix, dotted with the local vertices.
+        return d.geom_xpos[geoms, 2:3] + d.geom_xmat[geoms, 6:9] @ self._vertices_local.T
+
+    def _lowest_height(self) -> float:
+        """Height (m) of the lowest point of the device."""
+        d, geoms = self.data, self._geoms
+        # A box's lowest vertex is its centre minus the sum of |R[2, i]| * half_size[i].
+        return float((d.geom_xpos[geoms, 2] - np.abs(d.geom_xmat[geoms, 6:9]) @ self._half_sizes).min())
+
+    def _lowest_point(self) -> tuple[float, int]:
+        """Height (m) of the lowest vertex of the device and the index (0 L, 1 R) of its body."""
+        heights = self._vertex_heights()
+        k = int(np.argmin(heights))
+        return float(heights.flat[k]), k // 8
+
+    def _contact_features(self) -> tuple[str, tuple[str, ...], str]:
+        """Body, faces and kind (face/edge/corner) of the first contact with the ground."""
+        heights = self._vertex_heights()
+        low, body = self._lowest_point()
+        heights = heights[body]
+        touching = _VERTEX_SIGNS[heights <= low + self.contact_tolerance]
+        shared = [(axis, int(touching[0, axis])) for axis in range(3) if np.all(touching[:, axis] == touching[0, axis])]
+        faces = tuple(_AXIS_FACE[s] for s in shared)
+        return BODY_NAMES[body], faces, _FEATURE.get(len(faces), "face")
+
+    def _landing_info(self, obs: NDArray[np.float64]) -> dict[str, Any]:
+        omega_L, omega_R, theta_R_dot = obs[9:12], obs[12:15], obs[17:19]
+        error = self.target.orientation_error(obs[0:9].reshape(3, 3))
+        body, faces, feature = self._contact_features()
+        on_face = (body == "L" and self.target.face in faces) if self.target.yaw_free else None
+        rates = np.r_[omega_L, omega_R, theta_R_dot]
+        max_rate = max(float(np.linalg.norm(omega_L)), float(np.linalg.norm(omega_R)), float(np.abs(theta_R_dot).max()))
+        error_deg = math.degrees(error)
+        assert self.drop is not None
+        return {
+            "reward_posture": -self.orientation_weight * error - self.velocity_weight * float(np.linalg.norm(rates)),
+            "is_success": landing_success(error_deg, max_rate, on_face, self.drop.at_rest),
+            "orientation_error_deg": error_deg,
+            "omega_L": float(np.linalg.norm(omega_L)),
+            "omega_R": float(np.linalg.norm(omega_R)),
+            "theta_R_dot": theta_R_dot.copy(),
+            "max_rate": max_rate,
+            "landing_time": float(self.data.time),
+            "contact_body": body,
+            "contact_faces": faces,
+            "contact_feature": feature,
+        }
+
+    # ------------------------------------------------------------------ state access for controllers
+    def get_posture(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The current ``q`` (rad) and ``q̇`` (rad/s) in the paper's coordinates (Eq. 11)."""
+        d = self.data
+        R_L = posture.quat_to_matrix(d.qpos[3:7])
+        theta_L = posture.matrix_to_euler123(R_L)
+        theta_L_dot = posture.body_rates_to_euler_rates(theta_L, d.qvel[3:6])
+        return np.r_[theta_L, d.qpos[7:9]], np.r_[theta_L_dot, d.qvel[6:8]]
+
+    # ------------------------------------------------------------------ rendering
+    def render(self) -> NDArray[np.uint8] | NDArray[np.float32] | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' to make()")
+            return None
+        if self.mujoco_renderer is None:
+            from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
+
+            width, height, camera_name = self._renderer_args
+            self.mujoco_renderer = MujocoRenderer(
+                self.model, self.data, DEFAULT_CAMERA_CONFIG, width, height, camera_name=camera_name
+            )
+        return self.mujoco_renderer.render(self.render_mode)
+
+    def close(self) -> None:
+        if self.mujoco_renderer is not None:
+            self.mujoco_renderer.close()
+            self.mujoco_renderer = None

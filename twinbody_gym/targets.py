@@ -1,0 +1,96 @@
+"""Landing targets and the orientation error to them.
+
+A target is either
+
+* a **face target** (yaw-free): a face of the L-body must face the ground; rotation about the
+  vertical does not matter. ``"back"`` is the battery face ``-Z_L``, the side away from the
+  R-body (the R-body folds towards ``+Z_L``), the target of ``TwinBody-v0``; or
+* an **orientation target**: a full L-body orientation ``R_L`` (Table I gives it as ``θL1..3``).
+
+Orientation errors are geodesic angles (radians); for a face target, the angle between the face's
+outward normal and the downward vertical, which is the geodesic angle to the nearest orientation
+that has the face down.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from twinbody_gym import posture
+from twinbody_gym.posture import Array
+
+#: Outward normals of the faces of a body, in its own frame, by name.
+FACE_NORMALS: dict[str, tuple[float, float, float]] = {
+    "back": (0.0, 0.0, -1.0),  # battery face, away from the R-body
+    "front": (0.0, 0.0, 1.0),  # display side, towards the R-body when closed
+    "hinge_end": (0.0, 1.0, 0.0),  # the short edge carrying the joint
+    "free_end": (0.0, -1.0, 0.0),  # the short edge away from the joint
+    "side_right": (1.0, 0.0, 0.0),
+    "side_left": (-1.0, 0.0, 0.0),
+}
+
+_DOWN = np.array([0.0, 0.0, -1.0])
+
+
+@dataclass(frozen=True)
+class Target:
+    """Where the L-body should be at landing.
+
+    Attributes:
+        name: a label (``"back"``, ``"case1"``, ``"orientation"``...).
+        R: an L-body orientation that meets the target (world-from-body matrix). For a face target
+            it is the one with zero yaw; every rotation of it about the vertical meets it too.
+        face: for a face target, the name of the L-body face that must touch the ground first;
+            ``None`` for an orientation target.
+    """
+
+    name: str
+    R: Array
+    face: str | None = None
+
+    @property
+    def yaw_free(self) -> bool:
+        """True if rotation about the vertical is free (face targets)."""
+        return self.face is not None
+
+    @property
+    def face_normal(self) -> Array:
+        """Outward normal, in the L frame, of the face that must point down (face targets)."""
+        if self.face is None:
+            raise ValueError(f"target {self.name!r} is an orientation target and has no face")
+        return np.asarray(FACE_NORMALS[self.face])
+
+    def orientation_error(self, R_L: ArrayLike) -> float:
+        """Angle (rad) from the L-body orientation ``R_L`` to this target."""
+        R_L = np.asarray(R_L, dtype=float)
+        if self.face is not None:
+            return posture.direction_angle(R_L @ self.face_normal, _DOWN)
+        return posture.geodesic_angle(R_L, self.R)
+
+
+def face_target(face: str) -> Target:
+    """The yaw-free target that has ``face`` of the L-body down."""
+    if face not in FACE_NORMALS:
+        raise ValueError(f"unknown face {face!r}; known faces: {sorted(FACE_NORMALS)}")
+    n = np.asarray(FACE_NORMALS[face])
+    # The zero-yaw orientation that maps n to the downward vertical.
+    axis = np.cross(n, _DOWN)
+    s, c = np.linalg.norm(axis), float(np.dot(n, _DOWN))
+    if s < 1e-12:
+        R = np.eye(3) if c > 0 else posture.rot_x(np.pi)
+    else:
+        k = axis / s
+        K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        R = np.eye(3) + s * K + (1 - c) * K @ K
+    return Target(name=face, R=R, face=face)
+
+
+def orientation_target(theta_L: ArrayLike, name: str = "orientation") -> Target:
+    """A full-orientation target from the paper's angles ``θL1..3`` (rad)."""
+    theta_L = np.asarray(theta_L, dtype=float)
+    if theta_L.shape != (3,) or not np.all(np.isfinite(theta_L)):
+        raise ValueError(f"an orientation target needs 3 finite angles θL1..3 (rad), got {theta_L!r}")
+    return Target(name=name, R=posture.euler123_to_matrix(theta_L))
