@@ -1,4 +1,4 @@
-# Two entry points (see README): `make train` (set up, then the main job) and `make test`.
+# Two entry points (see README): `make demo` (set up, then the main job) and `make test`.
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 TORCH ?= torch==2.13.0
 export MUJOCO_GL ?= egl
 
-.PHONY: setup train test lint bench clean
+.PHONY: setup demo test bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,8 +18,10 @@ $(VENV)/.installed: pyproject.toml
 
 setup: $(VENV)/.installed
 
-train: setup
-	$(PY) train.py
+# The main job until train.py lands: the expert solves the paper's two drops, figures in docs/.
+demo: setup
+	$(PY) -m twinbody_gym.optimal_control --case 1 --plot docs/case1.png
+	$(PY) -m twinbody_gym.optimal_control --case 2 --plot docs/case2.png
 
 test: setup
 	$(PY) -m ruff check .
@@ -27,6 +29,7 @@ test: setup
 
 bench: setup
 	$(PY) bench/env_speed.py
+	$(PY) bench/expert_solve.py --json bench/results/expert_solve.json
 
 clean:
 	rm -rf $(VENV) build *.egg-info

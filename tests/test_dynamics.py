@@ -31,7 +31,7 @@ def mujoco_fall(env: TwinBodyEnv, actions: np.ndarray):
 
 
 # Drops and torque sequences that keep both hinges inside their ranges for the whole fall.
-CASES = [(4, 0.3), (7, 1.0), (18, 1.0), (37, 0.3)]
+CASES = [(4, 0.1), (7, 0.4), (18, 0.4), (37, 0.1), (44, 0.4)]
 
 
 @pytest.mark.parametrize(("seed", "scale"), CASES)
@@ -45,7 +45,7 @@ def test_analytic_model_agrees_with_mujoco_over_a_full_fall(seed, scale):
     xs = dyn.simulate(dyn.state_from_posture(env.drop.posture), taus, dts)
     R_mj = obs[0:9].reshape(3, 3)
     # The L-body really turned, so agreement is not trivial.
-    assert math.degrees(posture.geodesic_angle(posture.euler123_to_matrix(env.drop.posture[:3]), R_mj)) > 10
+    assert math.degrees(posture.geodesic_angle(posture.euler123_to_matrix(env.drop.posture[:3]), R_mj)) > 20
     assert math.degrees(posture.geodesic_angle(dyn.orientation(xs[-1]), R_mj)) < 0.1
     np.testing.assert_allclose(np.degrees(xs[-1][4:6]), np.degrees(obs[15:17]), atol=0.1)
     np.testing.assert_allclose(xs[-1][6:9], obs[9:12], atol=1e-3)  # ω_L (rad/s)

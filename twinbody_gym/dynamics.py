@@ -34,6 +34,7 @@ from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.posture import Array
 
 NX = 11  # state size
+NZ = 8  # reduced state size at zero angular momentum: [quat_L, θR, θ̇R]
 NU = 2  # input size
 
 
@@ -123,20 +124,68 @@ class TwinBodyDynamics:
         return ca.Function("f", [x, tau], [ca.vertcat(quat_dot, theta_dot, nu_dot)], ["x", "tau"], ["x_dot"])
 
     @cached_property
+    def f_zero_momentum(self) -> ca.Function:
+        """``ż = f0(z, τ)`` on the reduced state ``z = [quat_L, θR, θ̇R]`` (8) of a drop at rest.
+
+        With zero angular momentum (released at rest, Sec. IV) the momentum equation integrates to
+        ``∂T/∂ω_L = 0``, i.e. ``ω_L = A(θR) θ̇R`` with ``A = -M_ωω⁻¹ M_ωθ`` (the "falling cat"
+        connection), and the hinges obey the Lagrange equations of the locked-momentum energy
+        ``½ θ̇Rᵀ M̃(θR) θ̇R``, ``M̃ = M_θθ + M_θω A``. Same physics, 8 states instead of 11; the
+        optimiser converges on it in far fewer iterations.
+        """
+        s = self._symbols
+        theta, M = s["theta"], s["M"]
+        quat = ca.SX.sym("quat", 4)
+        theta_dot = ca.SX.sym("theta_dot", 2)
+        tau = ca.SX.sym("tau", NU)
+        A = self._connection(M)
+        M_red = M[3:5, 3:5] + M[3:5, 0:3] @ A
+        L_red = 0.5 * ca.dot(theta_dot, M_red @ theta_dot)
+        rhs = (
+            tau
+            - self.params.joint_damping * theta_dot
+            - ca.jtimes(M_red @ theta_dot, theta, theta_dot)
+            + ca.gradient(L_red, theta)
+        )
+        quat_dot = 0.5 * quat_multiply(quat, ca.vertcat(0, A @ theta_dot))
+        z = ca.vertcat(quat, theta, theta_dot)
+        return ca.Function(
+            "f0", [z, tau], [ca.vertcat(quat_dot, theta_dot, ca.solve(M_red, rhs))], ["z", "tau"], ["z_dot"]
+        )
+
+    @staticmethod
+    def _connection(M: ca.SX) -> ca.SX:
+        return -ca.solve(M[0:3, 0:3], M[0:3, 3:5])
+
+    @cached_property
+    def connection(self) -> ca.Function:
+        """``A(θR)`` (3×2): ``ω_L = A θ̇R`` at zero angular momentum."""
+        s = self._symbols
+        return ca.Function("A", [s["theta"]], [self._connection(s["M"])], ["theta_R"], ["A"])
+
+    @cached_property
     def step(self) -> ca.Function:
-        """``x(t + dt)`` from ``x(t)`` under constant ``τ``: ``rk4_substeps`` RK4 steps."""
-        x = ca.SX.sym("x", NX)
+        """``x(t + dt)`` from ``x(t)`` under constant ``τ``: ``rk4_substeps`` RK4 steps of :attr:`f`."""
+        return self._rk4(self.f, NX, "step")
+
+    @cached_property
+    def step_zero_momentum(self) -> ca.Function:
+        """The RK4 step of :attr:`f_zero_momentum`."""
+        return self._rk4(self.f_zero_momentum, NZ, "step0")
+
+    def _rk4(self, f: ca.Function, n: int, name: str) -> ca.Function:
+        x = ca.SX.sym("x", n)
         tau = ca.SX.sym("tau", NU)
         dt = ca.SX.sym("dt")
         h = dt / self.rk4_substeps
         xk = x
         for _ in range(self.rk4_substeps):
-            k1 = self.f(xk, tau)
-            k2 = self.f(xk + h / 2 * k1, tau)
-            k3 = self.f(xk + h / 2 * k2, tau)
-            k4 = self.f(xk + h * k3, tau)
+            k1 = f(xk, tau)
+            k2 = f(xk + h / 2 * k1, tau)
+            k3 = f(xk + h / 2 * k2, tau)
+            k4 = f(xk + h * k3, tau)
             xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return ca.Function("step", [x, tau, dt], [xk], ["x", "tau", "dt"], ["x_next"])
+        return ca.Function(name, [x, tau, dt], [xk], ["x", "tau", "dt"], ["x_next"])
 
     @cached_property
     def angular_momentum(self) -> ca.Function:
@@ -168,6 +217,12 @@ class TwinBodyDynamics:
             x[0:4] /= np.linalg.norm(x[0:4])  # keep the quaternion on the unit sphere
             xs.append(x)
         return np.array(xs)
+
+    def expand(self, z: ArrayLike) -> Array:
+        """Full states ``x`` (…, 11) from reduced zero-momentum states ``z`` (…, 8)."""
+        z = np.atleast_2d(np.asarray(z, dtype=float))
+        omega = [np.asarray(self.connection(zi[4:6])) @ zi[6:8] for zi in z]
+        return np.c_[z[:, 0:6], np.array(omega).reshape(-1, 3), z[:, 6:8]]
 
     @staticmethod
     def orientation(x: ArrayLike) -> Array:

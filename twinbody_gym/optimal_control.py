@@ -11,16 +11,15 @@ it is transcribed directly: one shooting node per control period of the environm
 of the analytic model (:mod:`twinbody_gym.dynamics`) per interval, handed to IPOPT through
 CasADi. No multipliers to guess; torque bounds and hinge ranges are plain bounds.
 
-Weights. The paper's weights are non-dimensional "acceptable levels" (Bryson's rule: weight =
-1/level²... printed as diag(1/J), diag(1/K)). With ``t* = ω0 t``, ``ω0 = sqrt(τmax / (I_m π))``
-(Eq. 15-17), ``q̇* = q̇/ω0`` (Eq. 18) and ``τ* = τ/τmax``, the cost in SI is
-
-    ∫ (Σ_i J_i q̇*_i² + Σ_j K_j τ*_j²) ω0 dt,
-
-and the constant ω0 does not change the minimiser. Defaults: ``K`` from Table III (Case 1 for any
-drop), the velocity part of ``J`` from Table II. The angle part of ``J`` (levels 2π, "keep the
-angles within a turn") has no meaning for an orientation on SO(3), and the hinge ranges are hard
-bounds here, so it is left out; ``W`` is blank in the paper and Ψ is a hard constraint, so W = 0.
+Weights. The paper's weights are non-dimensional "acceptable levels", printed as diag(1/J) and
+diag(1/K) (Tables II-III). With ``t* = ω0 t``, ``ω0 = sqrt(τmax / (I_m π))`` (Eq. 15-17),
+``q̇* = q̇/ω0`` (Eq. 18) and ``τ* = τ/τmax``, the integrand of Eq. (31) in SI is
+``(Σ_i J_i q̇*_i² + Σ_j K_j τ*_j²) ω0`` per second, and the constant ω0 does not change the
+minimiser. ``K`` comes from Table III (Case 1's for any drop). The state weights ``J`` of Table II
+(levels 2π rad for the angles, 20-110 for the non-dimensional rates) add less than 1e-4 of the
+cost at these optima (rates of a few rad/s against ``K ≈ 10³``), the angle part has no meaning for
+an orientation on SO(3), and the hinge ranges are hard bounds here; ``W`` is blank in the paper
+and Ψ is a hard constraint. So the cost is the torque energy ``∫ Σ_j K_j (τ_j/τmax)² dt``.
 
 Horizon. The device lands when its lowest point reaches the ground, which depends on the final
 posture. The horizon ends when the CoM reaches the height ``reach`` (the farthest any point of the
@@ -34,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import tempfile
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -43,7 +43,7 @@ import numpy as np
 
 from twinbody_gym import posture
 from twinbody_gym.cases import Drop, case_drop
-from twinbody_gym.dynamics import NU, NX, TwinBodyDynamics, quat_multiply, quat_to_matrix_sx
+from twinbody_gym.dynamics import NU, NX, NZ, TwinBodyDynamics, quat_multiply, quat_to_matrix_sx
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.posture import Array
 from twinbody_gym.targets import Target
@@ -59,15 +59,17 @@ PSI_TOLERANCE = 1e-6
 
 @dataclass(frozen=True)
 class Weights:
-    """Cost weights, in the paper's non-dimensional form (Eq. 31; see the module docstring).
+    """Torque weights of Eq. (31) in the paper's non-dimensional form (see the module docstring).
 
     Attributes:
-        K: torque weights ``1/level`` for ``τ* = τ/τmax`` (Table III).
-        J_rates: weights ``1/level`` of the five non-dimensional rates (Table II, rate part).
+        K: weights ``1/level`` of ``τ* = τ/τmax`` about X_L and Y_R (Table III).
     """
 
     K: tuple[float, float] = (1 / K_LEVELS[1][0], 1 / K_LEVELS[1][1])
-    J_rates: tuple[float, float, float, float, float] = tuple(1 / v for v in J_LEVELS[5:])  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if len(self.K) != 2 or not all(math.isfinite(k) and k > 0 for k in self.K):
+            raise ValueError(f"K must be two finite weights > 0, got {self.K!r}")
 
     @classmethod
     def for_case(cls, case: int) -> Weights:
@@ -129,8 +131,7 @@ class Solution:
 
 def fall_horizon(params: TwinBodyParams, height: float) -> float:
     """Time (s) for the CoM to fall from ``height`` to the device's reach, when contact becomes possible."""
-    reach = params.com_offset + 0.5 * math.sqrt(params.width**2 + params.length**2 + params.thickness**2)
-    return math.sqrt(2.0 * max(height - reach, 0.0) / params.gravity)
+    return math.sqrt(2.0 * max(height - params.reach, 0.0) / params.gravity)
 
 
 class LandingOCP:
@@ -141,8 +142,16 @@ class LandingOCP:
         weights: cost weights; default Table II-III (Case 1 torque weights).
         dt: shooting interval (s); two control periods of the environment by default (RK4 is
             accurate to ~1e-6 rad per 20 ms interval here, and the NLP is half the size).
+        control_period: the environment's control period (s); the horizon is a whole number of
+            them, the last instant before contact becomes possible.
         max_iter: IPOPT iteration limit per attempt.
-        soft_weight: penalty on squared terminal residuals in the soft (infeasible) fallback.
+        soft_weight: weight of the terminal residuals in the soft problem (the infeasible fallback).
+        n_loops: joint-loop initial guesses tried on the soft problem (0-4).
+        retry_residual: the hard problem is started only from soft solutions closer than this to Ψ = 0
+            (rad or rad/s); farther ones cannot be pulled onto Ψ = 0.
+        jit: compile the dynamics and their derivatives to machine code with the system's C
+            compiler (about 5x faster iterations; the first solve of a process pays ~30 s of
+            compilation, so it suits long runs: benchmarks, evaluations).
     """
 
     def __init__(
@@ -150,54 +159,72 @@ class LandingOCP:
         params: TwinBodyParams | None = None,
         weights: Weights | None = None,
         dt: float = 0.02,
+        control_period: float = 0.01,
         max_iter: int = 300,
         soft_weight: float = 1e4,
+        n_loops: int = 4,
+        retry_residual: float = math.radians(30.0),
+        jit: bool = False,
     ) -> None:
         self.params = params or TwinBodyParams()
         self.weights = weights or Weights()
-        if not (math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be > 0, got {dt!r}")
+        if not (math.isfinite(control_period) and control_period > 0):
+            raise ValueError(f"control_period must be > 0, got {control_period!r}")
+        ratio = dt / control_period
+        if not (math.isfinite(dt) and dt > 0 and abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1):
+            raise ValueError(f"dt must be a positive multiple of control_period {control_period!r}, got {dt!r}")
+        self.control_period = control_period
         self.dt = dt
         self.max_iter = max_iter
         self.soft_weight = soft_weight
+        self.n_loops = n_loops
+        self.retry_residual = retry_residual
+        self.jit = jit
+        self._jitted: dict[str, ca.Function] = {}
         self.dynamics = TwinBodyDynamics(self.params, rk4_substeps=1)
-        p = self.params
-        self._omega0 = math.sqrt(p.tau_max / (p.I_m * math.pi))
 
     # ------------------------------------------------------------------ NLP construction
-    @lru_cache(maxsize=64)  # noqa: B019  (one NLP per horizon length and target kind, reused)
-    def _nlp(self, n: int, yaw_free: bool, soft: bool) -> tuple[ca.Opti, dict]:
+    @lru_cache(maxsize=64)  # noqa: B019  (one NLP per horizon length and problem kind, reused)
+    def _nlp(self, n: int, yaw_free: bool, soft: bool, at_rest: bool) -> tuple[ca.Opti, dict]:
+        # Drops at rest use the zero-momentum model (8 states, Eq. 11 reduced by the conserved
+        # momentum); others the full 11-state model.
+        nx, step = (NZ, self.dynamics.step_zero_momentum) if at_rest else (NX, self.dynamics.step)
+        if self.jit:
+            step = self._compiled(step)
+        rates = slice(6, 8) if at_rest else slice(6, 11)  # at zero momentum θ̇R = 0 implies ω_L = 0
         opti = ca.Opti()
-        X = opti.variable(NX, n + 1)
+        X = opti.variable(nx, n + 1)
         U = opti.variable(NU, n)  # τ/τmax
-        x0 = opti.parameter(NX)
+        x0 = opti.parameter(nx)
         dts = opti.parameter(n)
         tgt = opti.parameter(4)  # target quaternion, or the face normal (first 3) for a face target
-        p, w = self.params, self.weights
-        step = self.dynamics.step
+        p = self.params
         opti.subject_to(X[:, 0] == x0)
         # One mapped call of the RK4 step over all intervals: CasADi differentiates the step once
         # and reuses it, far cheaper than expanding N copies of the dynamics.
         X_next = step.map(n)(X[:, :n], U * p.tau_max, dts.T)
         opti.subject_to(ca.vec(X[:, 1:] - X_next) == 0)
-        Kw = ca.DM(w.K).T
-        Jw = (ca.DM(w.J_rates) / self._omega0**2).T  # rates in rad/s -> non-dimensional
-        cost = (Kw @ U**2 + Jw @ X[6:11, :n] ** 2) @ dts
+        cost = (ca.DM(self.weights.K).T @ U**2) @ dts
         opti.subject_to(opti.bounded(-1, ca.vec(U), 1))
         opti.subject_to(opti.bounded(p.theta_R1_range[0], X[4, :], p.theta_R1_range[1]))
         opti.subject_to(opti.bounded(p.theta_R2_range[0], X[5, :], p.theta_R2_range[1]))
         xf = X[:, n]
+        R_f = quat_to_matrix_sx(xf[0:4])
         if yaw_free:
-            down = quat_to_matrix_sx(xf[0:4]) @ tgt[0:3]  # the face normal in the world: must be -e_z
-            psi = ca.vertcat(down[0], down[1], xf[6:11])
-            opti.subject_to(down[2] <= 0)
+            down = R_f @ tgt[0:3]  # the face normal in the world frame: must become -e_z
+            psi = ca.vertcat(down[0], down[1], xf[rates])
+            # ½|down + e_z|² = 1 + down_z: zero only with the face down (x² + y² cannot tell down from up).
+            penalty = (1 + down[2]) + ca.sumsqr(xf[rates])
         else:
             q_err = quat_multiply(ca.vertcat(tgt[0], -tgt[1:4]), xf[0:4] / ca.norm_2(xf[0:4]))
-            psi = ca.vertcat(q_err[1:4], xf[6:11])
+            psi = ca.vertcat(q_err[1:4], xf[rates])
+            penalty = ca.sumsqr(psi)
         if soft:
-            cost += self.soft_weight * ca.sumsqr(psi)
+            cost += self.soft_weight * penalty
         else:
             opti.subject_to(psi == 0)
+            if yaw_free:
+                opti.subject_to(down[2] <= 0)
         opti.minimize(cost)
         opti.solver(
             "ipopt",
@@ -205,7 +232,9 @@ class LandingOCP:
             # A small initial barrier: the start is often near a hinge bound (Case 1: θR2 = -82.6°).
             {
                 "print_level": 0,
-                "max_iter": self.max_iter,
+                # The hard problem starts from a converged soft solution: it meets Ψ within a
+                # few dozen iterations or not at all.
+                "max_iter": self.max_iter if soft else min(self.max_iter, 100),
                 "mu_init": 1e-3,
                 "constr_viol_tol": PSI_TOLERANCE / 10,
                 "sb": "yes",
@@ -213,63 +242,115 @@ class LandingOCP:
         )
         return opti, {"X": X, "U": U, "x0": x0, "dts": dts, "tgt": tgt, "cost": cost}
 
+    def _compiled(self, step: ca.Function) -> ca.Function:
+        name = step.name()
+        if name not in self._jitted:
+            x, u, h = (ca.SX.sym(n, step.size1_in(i)) for i, n in enumerate(("x", "tau", "dt")))
+            jit_options = {"flags": ["-O1"], "verbose": False, "directory": tempfile.gettempdir()}
+            options = {"jit": True, "compiler": "shell", "jit_options": jit_options}
+            self._jitted[name] = ca.Function(f"{name}_jit", [x, u, h], [step(x, u, h)], options)
+        return self._jitted[name]
+
     # ------------------------------------------------------------------ solving
     def solve(self, drop: Drop, warm_start: Solution | None = None) -> Solution:
-        """Solve the drop; never raises for an infeasible drop (see :class:`Solution`)."""
-        p = self.params
+        """Solve the drop; never raises for an infeasible drop (see :class:`Solution`).
+
+        Strategy (the same for every drop, nothing tuned per drop): the hard-constrained problem
+        from the warm start if one is given; otherwise, or if that fails, the soft problem (Ψ as a
+        penalty), which IPOPT converges from rest, and the hard problem started from its solution.
+        If that fails, the same from ``n_loops`` fixed joint-loop trajectories in turn. If none
+        meets Ψ, Ψ is taken as unreachable: the soft solution closest to it is returned, marked
+        infeasible, with its residual.
+        """
         start = time.perf_counter()
-        tf = fall_horizon(p, drop.height)
+        # The horizon: whole control periods, so that a policy replays the torques exactly.
+        tf = (
+            max(math.floor(fall_horizon(self.params, drop.height) / self.control_period + 1e-9), 1)
+            * self.control_period
+        )
         n = max(1, math.ceil(tf / self.dt - 1e-9))
         dts = np.full(n, self.dt)
         dts[-1] = tf - self.dt * (n - 1)
+        at_rest = drop.at_rest
         x0 = self.dynamics.state_from_posture(drop.posture, drop.velocity)
+        if at_rest:
+            x0 = np.r_[x0[0:6], x0[9:11]]
         target = drop.target
         tgt = np.r_[target.face_normal, 0.0] if target.yaw_free else posture.matrix_to_quat(target.R)
-        guesses = self._initial_guesses(x0, dts, warm_start)
-        iterations, message, best = 0, "", None
-        for soft in (False, True):
-            opti, v = self._nlp(n, target.yaw_free, soft)
+        rest = (np.tile(x0, (n + 1, 1)), np.zeros((n, NU)))
+        iterations = 0
+
+        def attempt(soft: bool, guess: tuple[Array, Array]) -> tuple[Solution, bool]:
+            nonlocal iterations
+            opti, v = self._nlp(n, target.yaw_free, soft, at_rest)
             opti.set_value(v["x0"], x0)
             opti.set_value(v["dts"], dts)
             opti.set_value(v["tgt"], tgt)
-            for X0, U0 in guesses if not soft else guesses[:1]:
-                if soft and best is not None:
-                    X0, U0 = best
-                opti.set_initial(v["X"], X0.T)
-                opti.set_initial(v["U"], U0.T)
-                try:
-                    sol = opti.solve_limited()
-                    value = sol.value
-                except RuntimeError:  # IPOPT gave up (e.g. "Infeasible_Problem_Detected")
-                    value = opti.debug.value
-                stats = opti.stats()
-                iterations += int(stats.get("iter_count", 0))
-                message = stats.get("return_status", "")
-                X = np.atleast_2d(np.asarray(value(v["X"]))).reshape(NX, n + 1).T
-                U = np.atleast_2d(np.asarray(value(v["U"]))).reshape(NU, n).T
-                if not (np.all(np.isfinite(X)) and np.all(np.isfinite(U))):
-                    continue
-                best = (X, U)
-                result = self._result(X, U, dts, target, float(value(v["cost"])), drop)
-                converged = stats.get("success", False) or message == "Solved_To_Acceptable_Level"
-                if not soft and converged and result.residual < 1e-4:
-                    return self._finish(result, "optimal", start, iterations, message)
-                if soft:
-                    return self._finish(result, "infeasible", start, iterations, message)
-        if best is None:
-            X, U = guesses[0]
-            result = self._result(X, U, dts, target, float("nan"), drop)
-            return self._finish(result, "failed", start, iterations, message)
-        return self._finish(
-            self._result(*best, dts, target, float("nan"), drop), "infeasible", start, iterations, message
-        )
+            opti.set_initial(v["X"], guess[0].T)
+            opti.set_initial(v["U"], guess[1].T)
+            try:
+                value = opti.solve_limited().value
+            except RuntimeError:  # IPOPT gave up ("Infeasible_Problem_Detected", ...): keep its last iterate
+                value = opti.debug.value
+            stats = opti.stats()
+            iterations += int(stats.get("iter_count", 0))
+            X = np.asarray(value(v["X"])).reshape(len(x0), n + 1).T
+            if at_rest:
+                X = self.dynamics.expand(X)
+            U = np.asarray(value(v["U"])).reshape(NU, n).T
+            result = self._result(X, U, dts, target, float(value(v["cost"])), drop)
+            result.message = stats.get("return_status", "")
+            converged = bool(stats.get("success")) and np.all(np.isfinite(X)) and np.all(np.isfinite(U))
+            return result, converged and (soft or result.residual < 1e-4)
 
-    def _finish(self, result: Solution, status: str, start: float, iterations: int, message: str) -> Solution:
-        result.status = status
+        ok = False
+        if warm_start is not None and len(warm_start.tau) == n:
+            result, ok = attempt(False, (self._reduce(warm_start.x, at_rest), warm_start.tau / self.params.tau_max))
+        guesses = iter([rest, *self._loop_guesses(x0, dts, at_rest)])
+        softs: list[Solution] = []
+        while not ok:
+            # The soft problem converges from rest or from a joint loop; the hard one, started from
+            # its solution, then needs a few iterations, or fails fast if Ψ is out of reach.
+            guess = next(guesses, None)
+            if guess is None:
+                break
+            soft, converged = attempt(True, guess)
+            if not converged:
+                continue
+            softs.append(soft)
+            if soft.residual < self.retry_residual:
+                result, ok = attempt(False, (self._reduce(soft.x, at_rest), soft.tau / self.params.tau_max))
+        if not ok:
+            result = min(softs, key=lambda r: r.residual) if softs else result if warm_start else attempt(True, rest)[0]
+        result.status = "optimal" if ok else ("infeasible" if np.all(np.isfinite(result.x)) else "failed")
         result.solve_time = time.perf_counter() - start
         result.iterations = iterations
-        result.message = message
         return result
+
+    def _loop_guesses(self, x0: Array, dts: Array, at_rest: bool) -> list[tuple[Array, Array]]:
+        """Rollouts of fixed joint-torque loops (both senses, one and two cycles) from ``x0``."""
+        t = np.r_[0.0, np.cumsum(dts)][:-1] / max(float(np.sum(dts)), 1e-9)
+        patterns = [(1, 1.0), (1, -1.0), (2, 1.0), (2, -1.0)][: self.n_loops]
+        step = self.dynamics.step_zero_momentum if at_rest else self.dynamics.step
+        lo = np.array([self.params.theta_R1_range[0], self.params.theta_R2_range[0]])
+        hi = np.array([self.params.theta_R1_range[1], self.params.theta_R2_range[1]])
+        guesses = []
+        for cycles, sense in patterns:
+            U = 0.8 * np.c_[np.sin(2 * np.pi * cycles * t), sense * np.cos(2 * np.pi * cycles * t)]
+            X = [x0]
+            for u, h in zip(U, dts):
+                x = np.asarray(step(X[-1], u * self.params.tau_max, h)).ravel()
+                x[0:4] /= np.linalg.norm(x[0:4])
+                x[4:6] = np.clip(x[4:6], lo, hi)  # a guess only needs to respect the bounds
+                X.append(x)
+            X = np.array(X)
+            if np.all(np.isfinite(X)):  # a loop that spins up without bound is no guess
+                guesses.append((X, U))
+        return guesses
+
+    @staticmethod
+    def _reduce(x: Array, at_rest: bool) -> Array:
+        return np.c_[x[:, 0:6], x[:, 9:11]] if at_rest else x
 
     def _result(self, X: Array, U: Array, dts: Array, target: Target, cost: float, drop: Drop) -> Solution:
         tau = np.clip(U, -1.0, 1.0) * self.params.tau_max
@@ -289,27 +370,6 @@ class LandingOCP:
             message="",
             drop=drop,
         )
-
-    def _initial_guesses(self, x0: Array, dts: Array, warm: Solution | None) -> list[tuple[Array, Array]]:
-        """Initial trajectories, tried in order until IPOPT converges: a warm start if given, then
-        rollouts of the analytic model under a few fixed torque patterns (no per-drop tuning)."""
-        n = len(dts)
-        t = np.r_[0.0, np.cumsum(dts)][:-1]
-        T = max(t[-1] + dts[-1], 1e-9)
-        patterns = [np.zeros((n, 2))]
-        for fx, fy, phase in ((1, 1, 0.0), (1, 2, 0.5), (2, 1, 0.25)):
-            patterns.append(0.6 * np.c_[np.sin(2 * np.pi * fx * t / T + phase), np.cos(2 * np.pi * fy * t / T + phase)])
-        guesses = []
-        if warm is not None and len(warm.tau) == n:
-            guesses.append((warm.x, warm.tau / self.params.tau_max))
-        for U in patterns:
-            X = self.dynamics.simulate(x0, U * self.params.tau_max, dts)
-            lo1, hi1 = self.params.theta_R1_range
-            lo2, hi2 = self.params.theta_R2_range
-            X[:, 4] = np.clip(X[:, 4], lo1, hi1)
-            X[:, 5] = np.clip(X[:, 5], lo2, hi2)
-            guesses.append((X, U))
-        return guesses
 
 
 # ---------------------------------------------------------------------- command line and figures

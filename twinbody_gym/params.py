@@ -15,9 +15,9 @@ Reading of the paper (Sec. IV, Tables I-II; see ``DESIGN.md`` section 2):
 * The joint sits on the short edge of each body, on the mid-plane, with each centre of mass at
   ``l/2`` from it (Eq. 4-5, whose ``b/2`` factor we read as the distance ``l/2``).
 * ``tau_max``: the paper's "2.5 kg-cm" is ambiguous (kgf·cm = 0.245 N·m, gf·cm = 2.45e-4 N·m).
-  The default ``1e-3 N·m`` (about 10 gf·cm, a 6 mm micro gear-motor) is justified in the README
-  ("Choice of tau_max"): both Table I cases are feasible with it, while the optimal torques of the
-  harder case still reach the bound, and part of the random drops stays out of reach.
+  The default ``5e-3 N·m`` (51 gf·cm, a small geared micro-motor) is chosen from measured optimal
+  solutions (README, "Choice of tau_max"): both Table I cases are feasible with it, most random
+  drops of ``TwinBody-v0`` are, and the bound is active in part of them.
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ class TwinBodyParams:
     width: float = 0.045
     thickness: float = 0.008
     inertia: tuple[float, float, float] = (8.225e-6, 8.225e-6, 8.225e-6)
-    tau_max: float = 1.0e-3
+    tau_max: float = 5.0e-3
     theta_R1_range: tuple[float, float] = (math.radians(-10.0), math.radians(190.0))
     theta_R2_range: tuple[float, float] = (math.radians(-90.0), math.radians(90.0))
     gravity: float = STANDARD_GRAVITY
@@ -107,6 +107,12 @@ class TwinBodyParams:
     def com_offset(self) -> float:
         """Distance from the joint to each body's centre of mass (m)."""
         return self.length / 2.0
+
+    @property
+    def reach(self) -> float:
+        """No point of the device is farther than this from the combined CoM (m): ``l/2`` plus a
+        plate's half diagonal. While the CoM is higher, no contact with the ground is possible."""
+        return self.com_offset + 0.5 * math.sqrt(self.width**2 + self.length**2 + self.thickness**2)
 
     def replace(self, **changes: object) -> TwinBodyParams:
         """A copy with some fields changed (validated like the constructor)."""

@@ -23,11 +23,14 @@ DEFAULT_CAMERA_CONFIG = {"distance": 0.6, "elevation": -20.0, "azimuth": 135.0, 
 _OPTION_KEYS = frozenset({"posture", "velocity", "height", "target"})
 # Sign pattern of each of a box's 8 vertices, and the face names they lie on.
 _VERTEX_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
-_AXIS_FACE = {
-    (axis, sign): name
-    for name, normal in FACE_NORMALS.items()
-    for axis, sign in [(int(np.argmax(np.abs(normal))), int(np.sign(normal[int(np.argmax(np.abs(normal)))])))]
-}
+
+
+def _axis_sign(normal: tuple[float, float, float]) -> tuple[int, int]:
+    axis = int(np.argmax(np.abs(normal)))
+    return axis, int(np.sign(normal[axis]))
+
+
+_AXIS_FACE = {_axis_sign(normal): name for name, normal in FACE_NORMALS.items()}
 _FEATURE = {1: "face", 2: "edge", 3: "corner"}
 
 
@@ -154,7 +157,8 @@ class TwinBodyEnv(gym.Env):
         camera_name: str | None = "track",
         **physics: Any,
     ) -> None:
-        self.params = (params or TwinBodyParams()).replace(**physics) if physics else (params or TwinBodyParams())
+        base = params or TwinBodyParams()
+        self.params = base.replace(**physics) if physics else base
         p = self.params
         if case is not None and case not in (1, 2):
             raise ValueError(f"case must be 1, 2 or None, got {case!r}")
@@ -198,9 +202,6 @@ class TwinBodyEnv(gym.Env):
         self._geoms = slice(geom_ids[0], geom_ids[0] + 2)  # a slice: numpy views, no copies, per step
         self._half_sizes = np.array([p.width, p.length, p.thickness]) / 2
         self._vertices_local = _VERTEX_SIGNS * self._half_sizes
-        # No point of the device is farther from the centre of mass than this (m): the joint-to-CoM
-        # distance l/2 plus the half diagonal of a plate. Above it, no contact is possible.
-        self._reach = p.com_offset + 0.5 * float(np.linalg.norm([p.width, p.length, p.thickness]))
 
         self.metadata = {**self.metadata, "render_fps": round(control_frequency)}
         self.action_space = spaces.Box(-1.0, 1.0, shape=(len(ACTUATOR_NAMES),), dtype=np.float32)
@@ -221,7 +222,6 @@ class TwinBodyEnv(gym.Env):
         self._energy_total = 0.0
         self._landed = False
         self._obs = np.zeros(32)
-        self._save = (np.zeros(self.model.nq), np.zeros(self.model.nv))
 
     # ------------------------------------------------------------------ properties
     @property
@@ -367,7 +367,7 @@ class TwinBodyEnv(gym.Env):
     def _contact_free_steps(self) -> int:
         """How many physics steps from now the device surely stays clear of the ground."""
         d, h, g = self.data, self.model.opt.timestep, self.params.gravity
-        z = d.subtree_com[self._body_L, 2] - self._reach - 1e-3
+        z = d.subtree_com[self._body_L, 2] - self.params.reach - 1e-3
         vz = d.subtree_linvel[self._body_L, 2]
         if z <= 0.0:
             return 0

@@ -1,0 +1,84 @@
+"""The optimal-control expert: Table I reproduced, infeasible drops reported, the policy lands."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents import ExpertPolicy
+from twinbody_gym.cases import TABLE_I, Drop, case_drop
+from twinbody_gym.dynamics import TwinBodyDynamics
+from twinbody_gym.optimal_control import LandingOCP, Weights, fall_horizon, plot_solution
+from twinbody_gym.params import TwinBodyParams
+from twinbody_gym.targets import face_target
+
+
+@pytest.fixture(scope="module", params=[1, 2])
+def case_solution(request):
+    case = request.param
+    return case, LandingOCP(weights=Weights.for_case(case)).solve(case_drop(case))
+
+
+def test_table_I_cases_meet_their_terminal_constraints(case_solution):
+    case, sol = case_solution
+    p = TwinBodyParams()
+    assert sol.feasible, sol.message
+    q, q_dot = sol.posture_history()
+    desired = TABLE_I[case]["desired"]
+    np.testing.assert_allclose(np.degrees(q[-1, :3]), np.degrees(desired[:3]), atol=0.5)
+    assert np.abs(q_dot[-1]).max() < 0.01 and sol.max_final_rate < 0.01
+    assert np.abs(sol.tau).max() <= p.tau_max * (1 + 1e-9)
+    assert sol.t[-1] <= fall_horizon(p, TABLE_I[case]["height"]) + 1e-12
+    # The torques really turn the L-body: it starts tens of degrees from the target.
+    assert math.degrees(np.abs(q[0, :3] - desired[:3]).max()) > 20
+
+
+def test_solution_is_a_trajectory_of_the_model(case_solution):
+    _, sol = case_solution
+    dyn = TwinBodyDynamics(rk4_substeps=8)
+    xs = dyn.simulate(sol.x[0], sol.tau, np.diff(sol.t))
+    assert np.abs(xs[-1] - sol.x[-1]).max() < 1e-4
+
+
+def test_plot_writes_the_paper_figure(case_solution, tmp_path):
+    _, sol = case_solution
+    path = tmp_path / "fig.png"
+    plot_solution(sol, str(path))
+    assert path.stat().st_size > 20_000
+
+
+def test_an_impossible_drop_is_reported_infeasible():
+    # 0.3 m, upside down: a half turn in 0.2 s is beyond any joint motion the torque bound allows.
+    drop = Drop(height=0.3, posture=np.array([math.pi, 0.0, 0.0, math.pi / 2, 0.0]), target=face_target("back"))
+    sol = LandingOCP().solve(drop)
+    assert sol.status == "infeasible" and not sol.feasible
+    assert sol.orientation_error_deg > 10 and sol.residual > 0.1
+    assert np.all(np.isfinite(sol.tau)) and np.abs(sol.tau).max() <= TwinBodyParams().tau_max * (1 + 1e-9)
+
+
+def test_bad_settings_raise():
+    with pytest.raises(ValueError, match=r"dt must be a positive multiple of control_period 0\.01, got 0\.015"):
+        LandingOCP(dt=0.015)
+    with pytest.raises(ValueError, match="K must be two finite weights"):
+        Weights(K=(1.0, -1.0))
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_expert_policy_lands_the_paper_cases_in_mujoco(case):
+    env = gym.make(f"TwinBody-Case{case}-v0")
+    expert = ExpertPolicy.for_env(env, weights=Weights.for_case(case))
+    obs, _ = env.reset(seed=0)
+    while True:
+        action, _ = expert.predict(obs)
+        assert action.shape == (2,) and np.all(np.abs(action) <= 1)
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    assert terminated and info["is_success"]
+    assert info["orientation_error_deg"] < 1.0 and info["max_rate"] < 0.1
+    # Batched observations, as from a vectorised env, give one action per row.
+    actions, _ = expert.predict(np.stack([obs, obs]))
+    assert actions.shape == (2, 2)
