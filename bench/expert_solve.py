@@ -63,6 +63,7 @@ def run(drops: int, physics: dict, jit: bool) -> list[dict]:
                 "landed": bool(info["is_success"]),
                 "orientation_error_deg": info["orientation_error_deg"],
                 "max_rate": info["max_rate"],
+                "contact": f"{info['contact_body']}:{'/'.join(info['contact_faces'])}",
                 "energy": info["torque_energy_total"],
                 "episode_time": time.perf_counter() - start,
             }

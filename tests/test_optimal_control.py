@@ -82,3 +82,16 @@ def test_expert_policy_lands_the_paper_cases_in_mujoco(case):
     # Batched observations, as from a vectorised env, give one action per row.
     actions, _ = expert.predict(np.stack([obs, obs]))
     assert actions.shape == (2, 2)
+
+
+def test_expert_lands_a_random_drop_on_the_battery_face():
+    env = gym.make("TwinBody-v0")
+    expert = ExpertPolicy.for_env(env)
+    obs, _ = env.reset(seed=3)
+    while True:
+        obs, _, terminated, truncated, info = env.step(expert.predict(obs)[0])
+        if terminated or truncated:
+            break
+    assert expert.plans[0].solution.feasible
+    # The R-body was kept clear of the ground: the L-body's battery face touches first.
+    assert info["is_success"] and info["contact_body"] == "L" and info["contact_faces"] == ("back",)

@@ -38,12 +38,14 @@ NZ = 8  # reduced state size at zero angular momentum: [quat_L, θR, θ̇R]
 NU = 2  # input size
 
 
-def _rx(a: ca.SX) -> ca.SX:
+def rx(a: ca.SX) -> ca.SX:
+    """Rotation about X as a CasADi expression."""
     c, s = ca.cos(a), ca.sin(a)
     return ca.vertcat(ca.horzcat(1, 0, 0), ca.horzcat(0, c, -s), ca.horzcat(0, s, c))
 
 
-def _ry(a: ca.SX) -> ca.SX:
+def ry(a: ca.SX) -> ca.SX:
+    """Rotation about Y as a CasADi expression."""
     c, s = ca.cos(a), ca.sin(a)
     return ca.vertcat(ca.horzcat(c, 0, s), ca.horzcat(0, 1, 0), ca.horzcat(-s, 0, c))
 
@@ -90,11 +92,11 @@ class TwinBodyDynamics:
         nu = ca.SX.sym("nu", 5)
         omega_L, theta_dot = nu[0:3], nu[3:5]
         I = ca.diag(ca.DM(p.inertia))
-        R_LR = _rx(theta[0]) @ _ry(theta[1])
+        R_LR = rx(theta[0]) @ ry(theta[1])
         c = ca.DM([0.0, p.com_offset, 0.0])
         rho = c + R_LR @ c  # from L's CoM to R's CoM, in the L frame (joint at (0, l/2, 0))
         rho_dot = ca.jtimes(rho, theta, theta_dot)
-        omega_R = R_LR.T @ omega_L + _ry(theta[1]).T @ ca.vertcat(theta_dot[0], 0, 0) + ca.vertcat(0, theta_dot[1], 0)
+        omega_R = R_LR.T @ omega_L + ry(theta[1]).T @ ca.vertcat(theta_dot[0], 0, 0) + ca.vertcat(0, theta_dot[1], 0)
         mu = p.mass / 2.0
         v_rel = ca.cross(omega_L, rho) + rho_dot
         T = 0.5 * ca.dot(omega_L, I @ omega_L) + 0.5 * ca.dot(omega_R, I @ omega_R) + 0.5 * mu * ca.dot(v_rel, v_rel)

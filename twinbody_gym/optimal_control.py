@@ -43,7 +43,8 @@ import numpy as np
 
 from twinbody_gym import posture
 from twinbody_gym.cases import Drop, case_drop
-from twinbody_gym.dynamics import NU, NX, NZ, TwinBodyDynamics, quat_multiply, quat_to_matrix_sx
+from twinbody_gym.dynamics import NU, NX, NZ, TwinBodyDynamics, quat_multiply, quat_to_matrix_sx, rx, ry
+from twinbody_gym.model import half_sizes, plate_vertices
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.posture import Array
 from twinbody_gym.targets import Target
@@ -149,6 +150,8 @@ class LandingOCP:
         n_loops: joint-loop initial guesses tried on the soft problem (0-4).
         retry_residual: the hard problem is started only from soft solutions closer than this to Ψ = 0
             (rad or rad/s); farther ones cannot be pulled onto Ψ = 0.
+        face_clearance: for a face target, how far (m) every R-body vertex must stay above the plane
+            of the L-body's face at the end, so that the face touches first.
         jit: compile the dynamics and their derivatives to machine code with the system's C
             compiler (about 5x faster iterations; the first solve of a process pays ~30 s of
             compilation, so it suits long runs: benchmarks, evaluations).
@@ -164,6 +167,7 @@ class LandingOCP:
         soft_weight: float = 1e4,
         n_loops: int = 4,
         retry_residual: float = math.radians(30.0),
+        face_clearance: float = 2e-3,
         jit: bool = False,
     ) -> None:
         self.params = params or TwinBodyParams()
@@ -179,6 +183,7 @@ class LandingOCP:
         self.soft_weight = soft_weight
         self.n_loops = n_loops
         self.retry_residual = retry_residual
+        self.face_clearance = face_clearance
         self.jit = jit
         self._jitted: dict[str, ca.Function] = {}
         self.dynamics = TwinBodyDynamics(self.params, rk4_substeps=1)
@@ -219,6 +224,10 @@ class LandingOCP:
             q_err = quat_multiply(ca.vertcat(tgt[0], -tgt[1:4]), xf[0:4] / ca.norm_2(xf[0:4]))
             psi = ca.vertcat(q_err[1:4], xf[rates])
             penalty = ca.sumsqr(psi)
+        if yaw_free:
+            # The success criterion also asks that the L-body's face touches first: every vertex
+            # of the R-body must stay above the plane of that face (a condition on θR alone).
+            opti.subject_to(self._face_clearance(xf[4:6], tgt[0:3]) >= self.face_clearance)
         if soft:
             cost += self.soft_weight * penalty
         else:
@@ -241,6 +250,16 @@ class LandingOCP:
             },
         )
         return opti, {"X": X, "U": U, "x0": x0, "dts": dts, "tgt": tgt, "cost": cost}
+
+    def _face_clearance(self, theta_R: ca.MX, n: ca.MX) -> ca.MX:
+        """Heights (m) of the R-body's 8 vertices above the plane of the L-body face with outward
+        normal ``n`` (L frame), when that face is down."""
+        p = self.params
+        c = ca.DM([0.0, p.com_offset, 0.0])
+        R_LR = rx(theta_R[0]) @ ry(theta_R[1])
+        vertices = c + R_LR @ (ca.DM(plate_vertices(p).T) + c)  # (3, 8), L frame, from L's CoM
+        face_offset = ca.dot(ca.fabs(n), ca.DM(half_sizes(p)))  # distance of that face from L's CoM
+        return (face_offset - n.T @ vertices).T
 
     def _compiled(self, step: ca.Function) -> ca.Function:
         name = step.name()

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from twinbody_gym import posture
 from twinbody_gym.cases import RANDOM_HEIGHT_RANGE, Drop, case_drop, random_drop, resolve_target
-from twinbody_gym.model import ACTUATOR_NAMES, BODY_NAMES, build_model
+from twinbody_gym.model import ACTUATOR_NAMES, BODY_NAMES, VERTEX_SIGNS, build_model, half_sizes, plate_vertices
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.success import landing_success
 from twinbody_gym.targets import FACE_NORMALS, Target
@@ -21,8 +21,6 @@ from twinbody_gym.targets import FACE_NORMALS, Target
 DEFAULT_CAMERA_CONFIG = {"distance": 0.6, "elevation": -20.0, "azimuth": 135.0, "trackbodyid": 1, "lookat": np.zeros(3)}
 
 _OPTION_KEYS = frozenset({"posture", "velocity", "height", "target"})
-# Sign pattern of each of a box's 8 vertices, and the face names they lie on.
-_VERTEX_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
 
 
 def _axis_sign(normal: tuple[float, float, float]) -> tuple[int, int]:
@@ -200,8 +198,8 @@ class TwinBodyEnv(gym.Env):
         if geom_ids[1] != geom_ids[0] + 1:
             raise RuntimeError(f"the MJCF must list the geoms L and R one after the other, got ids {geom_ids}")
         self._geoms = slice(geom_ids[0], geom_ids[0] + 2)  # a slice: numpy views, no copies, per step
-        self._half_sizes = np.array([p.width, p.length, p.thickness]) / 2
-        self._vertices_local = _VERTEX_SIGNS * self._half_sizes
+        self._half_sizes = half_sizes(p)
+        self._vertices_local = plate_vertices(p)
 
         self.metadata = {**self.metadata, "render_fps": round(control_frequency)}
         self.action_space = spaces.Box(-1.0, 1.0, shape=(len(ACTUATOR_NAMES),), dtype=np.float32)
@@ -450,7 +448,7 @@ class TwinBodyEnv(gym.Env):
         heights = self._vertex_heights()
         low, body = self._lowest_point()
         heights = heights[body]
-        touching = _VERTEX_SIGNS[heights <= low + self.contact_tolerance]
+        touching = VERTEX_SIGNS[heights <= low + self.contact_tolerance]
         shared = [(axis, int(touching[0, axis])) for axis in range(3) if np.all(touching[:, axis] == touching[0, axis])]
         faces = tuple(_AXIS_FACE[s] for s in shared)
         return BODY_NAMES[body], faces, _FEATURE.get(len(faces), "face")
