@@ -95,3 +95,13 @@ def test_expert_lands_a_random_drop_on_the_battery_face():
     assert expert.plans[0].solution.feasible
     # The R-body was kept clear of the ground: the L-body's battery face touches first.
     assert info["is_success"] and info["contact_body"] == "L" and info["contact_faces"] == ("back",)
+
+
+def test_demo_renders_the_expert_landing(tmp_path, capsys):
+    from agents.demo import main
+
+    path = tmp_path / "frames.png"
+    main(["--env", "TwinBody-Case1-v0", "--frames", str(path)])
+    out = capsys.readouterr().out
+    assert "success True" in out and "first contact L back" in out
+    assert path.stat().st_size > 50_000

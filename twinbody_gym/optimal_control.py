@@ -227,9 +227,14 @@ class LandingOCP:
         if yaw_free:
             # The success criterion also asks that the L-body's face touches first: every vertex
             # of the R-body must stay above the plane of that face (a condition on θR alone).
-            opti.subject_to(self._face_clearance(xf[4:6], tgt[0:3]) >= self.face_clearance)
+            shortfall = self.face_clearance - self._face_clearance(xf[4:6], tgt[0:3])
+            if soft:
+                penalty += ca.sumsqr(ca.fmax(shortfall, 0) / p.length)
+            else:
+                opti.subject_to(shortfall <= 0)
+        rho = opti.parameter()  # weight of the penalty in the soft problem
         if soft:
-            cost += self.soft_weight * penalty
+            cost += rho * penalty
         else:
             opti.subject_to(psi == 0)
             if yaw_free:
@@ -249,7 +254,7 @@ class LandingOCP:
                 "sb": "yes",
             },
         )
-        return opti, {"X": X, "U": U, "x0": x0, "dts": dts, "tgt": tgt, "cost": cost}
+        return opti, {"X": X, "U": U, "x0": x0, "dts": dts, "tgt": tgt, "cost": cost, "rho": rho}
 
     def _face_clearance(self, theta_R: ca.MX, n: ca.MX) -> ca.MX:
         """Heights (m) of the R-body's 8 vertices above the plane of the L-body face with outward
@@ -277,7 +282,8 @@ class LandingOCP:
         Strategy (the same for every drop, nothing tuned per drop): the hard-constrained problem
         from the warm start if one is given; otherwise, or if that fails, the soft problem (Ψ as a
         penalty), which IPOPT converges from rest, and the hard problem started from its solution.
-        If that fails, the same from ``n_loops`` fixed joint-loop trajectories in turn. If none
+        If that fails, once more through a 100x stiffer soft problem (continuation), then the same
+        from ``n_loops`` fixed joint-loop trajectories in turn. If none
         meets Ψ, Ψ is taken as unreachable: the soft solution closest to it is returned, marked
         infeasible, with its residual.
         """
@@ -299,9 +305,10 @@ class LandingOCP:
         rest = (np.tile(x0, (n + 1, 1)), np.zeros((n, NU)))
         iterations = 0
 
-        def attempt(soft: bool, guess: tuple[Array, Array]) -> tuple[Solution, bool]:
+        def attempt(soft: bool, guess: tuple[Array, Array], rho: float = self.soft_weight) -> tuple[Solution, bool]:
             nonlocal iterations
             opti, v = self._nlp(n, target.yaw_free, soft, at_rest)
+            opti.set_value(v["rho"], rho)
             opti.set_value(v["x0"], x0)
             opti.set_value(v["dts"], dts)
             opti.set_value(v["tgt"], tgt)
@@ -339,8 +346,17 @@ class LandingOCP:
             softs.append(soft)
             if soft.residual < self.retry_residual:
                 result, ok = attempt(False, (self._reduce(soft.x, at_rest), soft.tau / self.params.tau_max))
+                if not ok:
+                    # Continuation: a 100x stiffer penalty from the soft solution pulls it closer
+                    # to Ψ = 0, where the hard problem can take over.
+                    stiff, converged = attempt(
+                        True, (self._reduce(soft.x, at_rest), soft.tau / self.params.tau_max), 100 * self.soft_weight
+                    )
+                    if converged:
+                        softs.append(stiff)
+                        result, ok = attempt(False, (self._reduce(stiff.x, at_rest), stiff.tau / self.params.tau_max))
         if not ok:
-            result = min(softs, key=lambda r: r.residual) if softs else result if warm_start else attempt(True, rest)[0]
+            result = min(softs, key=lambda r: r.residual) if softs else attempt(True, rest)[0]
         result.status = "optimal" if ok else ("infeasible" if np.all(np.isfinite(result.x)) else "failed")
         result.solve_time = time.perf_counter() - start
         result.iterations = iterations
