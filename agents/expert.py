@@ -124,7 +124,9 @@ class ExpertPolicy:
         R_L = obs[0:9].reshape(3, 3)
         theta_L = posture.matrix_to_euler123(R_L)
         q = np.r_[theta_L, obs[15:17]]
-        q_dot = np.r_[posture.body_rates_to_euler_rates(theta_L, obs[9:12]), obs[17:19]]
+        at_rest = not (np.any(obs[9:12]) or np.any(obs[17:19]))
+        # (Euler rates only when moving: they are undefined at θL2 = ±90°, rest is not.)
+        q_dot = np.zeros(5) if at_rest else np.r_[posture.body_rates_to_euler_rates(theta_L, obs[9:12]), obs[17:19]]
         # Mid-fall: the release height that leaves as much time before contact as remains now.
         height = obs[19] if t < 1e-9 else self._equivalent_height(obs)
         return Drop(height=float(height), posture=q, velocity=q_dot, target=self._target_from_obs(obs))

@@ -83,8 +83,9 @@ class Solution:
     """A solved drop.
 
     Attributes:
-        status: ``"optimal"`` (Ψ met), ``"infeasible"`` (Ψ cannot be met: the best soft-constrained
-            trajectory is returned) or ``"failed"`` (no trajectory at all).
+        status: ``"optimal"`` (Ψ met), ``"infeasible"`` (Ψ not met from any of the solver's starts
+            within τmax and the fall time: the best soft-constrained trajectory is returned; a local
+            optimiser cannot prove that no trajectory exists) or ``"failed"`` (no trajectory at all).
         t: node times (s), shape (N+1,); ``t[-1]`` is the horizon.
         x: analytic-model states at the nodes, shape (N+1, 11).
         tau: torques on each interval (N·m), shape (N, 2).
@@ -375,12 +376,13 @@ class LandingOCP:
             X = [x0]
             for u, h in zip(U, dts):
                 x = np.asarray(step(X[-1], u * self.params.tau_max, h)).ravel()
+                if not np.all(np.abs(x) < 1e6):  # a loop that spins up without bound is no guess
+                    break
                 x[0:4] /= np.linalg.norm(x[0:4])
                 x[4:6] = np.clip(x[4:6], lo, hi)  # a guess only needs to respect the bounds
                 X.append(x)
-            X = np.array(X)
-            if np.all(np.isfinite(X)):  # a loop that spins up without bound is no guess
-                guesses.append((X, U))
+            if len(X) == len(dts) + 1:
+                guesses.append((np.array(X), U))
         return guesses
 
     @staticmethod
@@ -390,7 +392,8 @@ class LandingOCP:
     def _result(self, X: Array, U: Array, dts: Array, target: Target, cost: float, drop: Drop) -> Solution:
         tau = np.clip(U, -1.0, 1.0) * self.params.tau_max
         xf = X[-1]
-        error = target.orientation_error(posture.quat_to_matrix(xf[0:4]))
+        finite = bool(np.all(np.isfinite(xf[0:4])) and np.linalg.norm(xf[0:4]) > 0)
+        error = target.orientation_error(posture.quat_to_matrix(xf[0:4])) if finite else math.nan
         return Solution(
             status="",
             t=np.r_[0.0, np.cumsum(dts)],
