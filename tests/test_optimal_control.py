@@ -105,3 +105,13 @@ def test_demo_renders_the_expert_landing(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "success True" in out and "first contact L back" in out
     assert path.stat().st_size > 50_000
+
+
+def test_weights_are_keywords_with_the_papers_defaults():
+    w = Weights()
+    assert w.K == pytest.approx((1 / 1.2e-3, 1 / 1e-3))
+    assert w.J == pytest.approx((1 / 110, 1 / 20, 1 / 110, 1 / 110, 1 / 20))
+    assert w.W == (0.0,) * 5
+    assert Weights.for_case(2).K == pytest.approx((250.0, 400.0))
+    with pytest.raises(ValueError, match="J must be five finite weights"):
+        Weights(J=(1.0, 2.0))

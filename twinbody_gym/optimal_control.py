@@ -15,11 +15,13 @@ Weights. The paper's weights are non-dimensional "acceptable levels", printed as
 diag(1/K) (Tables II-III). With ``t* = ω0 t``, ``ω0 = sqrt(τmax / (I_m π))`` (Eq. 15-17),
 ``q̇* = q̇/ω0`` (Eq. 18) and ``τ* = τ/τmax``, the integrand of Eq. (31) in SI is
 ``(Σ_i J_i q̇*_i² + Σ_j K_j τ*_j²) ω0`` per second, and the constant ω0 does not change the
-minimiser. ``K`` comes from Table III (Case 1's for any drop). The state weights ``J`` of Table II
-(levels 2π rad for the angles, 20-110 for the non-dimensional rates) add less than 1e-4 of the
-cost at these optima (rates of a few rad/s against ``K ≈ 10³``), the angle part has no meaning for
-an orientation on SO(3), and the hinge ranges are hard bounds here; ``W`` is blank in the paper
-and Ψ is a hard constraint. So the cost is the torque energy ``∫ Σ_j K_j (τ_j/τmax)² dt``.
+minimiser. ``K`` comes from Table III (Case 1's for any drop) and ``J`` from the rate part of
+Table II, with the L-body's body rates standing in for the Euler-angle rates (on the Table I
+optima the ``J`` term is 0.8% and 0.2% of the cost: the paper's levels make it a mild damping of
+the rates, the torque term dominates). The angle part
+of Table II (levels 2π rad, "keep the angles within a turn") has no meaning for an orientation on
+SO(3) and the hinge ranges are hard bounds here, so it is left out. ``W`` is blank in the paper
+(0 by default) and Ψ is a hard constraint, so it can only matter in the soft fallback.
 
 Horizon. The device lands when its lowest point reaches the ground, which depends on the final
 posture. The horizon ends when the CoM reaches the height ``reach`` (the farthest any point of the
@@ -60,17 +62,28 @@ PSI_TOLERANCE = 1e-6
 
 @dataclass(frozen=True)
 class Weights:
-    """Torque weights of Eq. (31) in the paper's non-dimensional form (see the module docstring).
+    """Weights of Eq. (31) in the paper's non-dimensional form (see the module docstring).
 
     Attributes:
         K: weights ``1/level`` of ``τ* = τ/τmax`` about X_L and Y_R (Table III).
+        J: running weights ``1/level`` of the non-dimensional rates ``q̇* = q̇/ω0`` (Table II, rate
+            part), ordered ``[ω_L1, ω_L2, ω_L3, θ̇R1, θ̇R2]`` (the L-body's body rates stand in for
+            the Euler-angle rates, which are singular at θL2 = ±90°).
+        W: terminal weights of the same five rates (blank in the paper: 0). With Ψ as a hard
+            constraint they act only in the soft problem.
     """
 
     K: tuple[float, float] = (1 / K_LEVELS[1][0], 1 / K_LEVELS[1][1])
+    J: tuple[float, ...] = tuple(1 / level for level in J_LEVELS[5:])
+    W: tuple[float, ...] = (0.0,) * 5
 
     def __post_init__(self) -> None:
         if len(self.K) != 2 or not all(math.isfinite(k) and k > 0 for k in self.K):
             raise ValueError(f"K must be two finite weights > 0, got {self.K!r}")
+        for name in ("J", "W"):
+            values = getattr(self, name)
+            if len(values) != 5 or not all(math.isfinite(v) and v >= 0 for v in values):
+                raise ValueError(f"{name} must be five finite weights >= 0, got {values!r}")
 
     @classmethod
     def for_case(cls, case: int) -> Weights:
@@ -210,7 +223,14 @@ class LandingOCP:
         # and reuses it, far cheaper than expanding N copies of the dynamics.
         X_next = step.map(n)(X[:, :n], U * p.tau_max, dts.T)
         opti.subject_to(ca.vec(X[:, 1:] - X_next) == 0)
-        cost = (ca.DM(self.weights.K).T @ U**2) @ dts
+        w, omega0 = self.weights, math.sqrt(p.tau_max / (p.I_m * math.pi))  # Eq. (15)-(17)
+        if at_rest:  # ω_L = A(θR) θ̇R at zero momentum
+            q_dot_star = ca.vertcat(self._omega_L(X[4:6, :], X[6:8, :], n + 1), X[6:8, :]) / omega0
+        else:
+            q_dot_star = X[6:11, :] / omega0
+        cost = (ca.DM(w.K).T @ U**2 + ca.DM(w.J).T @ q_dot_star[:, :n] ** 2) @ dts + ca.dot(
+            ca.DM(w.W), q_dot_star[:, n] ** 2
+        )
         opti.subject_to(opti.bounded(-1, ca.vec(U), 1))
         opti.subject_to(opti.bounded(p.theta_R1_range[0], X[4, :], p.theta_R1_range[1]))
         opti.subject_to(opti.bounded(p.theta_R2_range[0], X[5, :], p.theta_R2_range[1]))
@@ -256,6 +276,11 @@ class LandingOCP:
             },
         )
         return opti, {"X": X, "U": U, "x0": x0, "dts": dts, "tgt": tgt, "cost": cost, "rho": rho}
+
+    def _omega_L(self, theta_R: ca.MX, theta_R_dot: ca.MX, m: int) -> ca.MX:
+        """``ω_L = A(θR) θ̇R`` (3×m) for m columns of hinge angles and rates."""
+        A = self.dynamics.connection.map(m)(theta_R)  # 3 × 2m
+        return ca.horzcat(*[A[:, 2 * k : 2 * k + 2] @ theta_R_dot[:, k] for k in range(m)])
 
     def _face_clearance(self, theta_R: ca.MX, n: ca.MX) -> ca.MX:
         """Heights (m) of the R-body's 8 vertices above the plane of the L-body face with outward
