@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from agents import ExpertPolicy
+from twinbody_gym import posture
 from twinbody_gym.cases import TABLE_I, Drop, case_drop
 from twinbody_gym.dynamics import TwinBodyDynamics
 from twinbody_gym.optimal_control import LandingOCP, Weights, fall_horizon, plot_solution
@@ -115,3 +116,34 @@ def test_weights_are_keywords_with_the_papers_defaults():
     assert Weights.for_case(2).K == pytest.approx((250.0, 400.0))
     with pytest.raises(ValueError, match="J must be five finite weights"):
         Weights(J=(1.0, 2.0))
+
+
+def test_a_moving_drop_uses_the_full_model_and_meets_psi():
+    # Released with the hinge opening and the L-body counter-rotating so that the total angular
+    # momentum is zero: Ψ (all rates zero) is reachable, and the 11-state model must be used.
+    drop = case_drop(1)
+    dyn = TwinBodyDynamics()
+    theta_R_dot = np.array([0.5, -0.3])
+    omega_L = np.asarray(dyn.connection(drop.posture[3:5])) @ theta_R_dot
+    q_dot = np.r_[posture.body_rates_to_euler_rates(drop.posture[:3], omega_L), theta_R_dot]
+    moving = Drop(height=drop.height, posture=drop.posture, velocity=q_dot, target=drop.target)
+    assert not moving.at_rest
+    assert np.abs(np.asarray(dyn.angular_momentum(dyn.state_from_posture(moving.posture, q_dot)))).max() < 1e-15
+    sol = LandingOCP(weights=Weights.for_case(1)).solve(moving)
+    assert sol.feasible and sol.max_final_rate < 0.01 and sol.orientation_error_deg < 0.5
+    np.testing.assert_allclose(sol.x[0, 6:11], np.r_[omega_L, theta_R_dot], atol=1e-12)
+
+
+def test_expert_taking_over_mid_fall_plans_from_the_current_state():
+    env = gym.make("TwinBody-Case1-v0")
+    obs, _ = env.reset(seed=0)
+    for _ in range(10):  # 0.1 s of free fall before the expert is switched on
+        obs, *_ = env.step(np.zeros(2))
+    expert = ExpertPolicy.for_env(env, weights=Weights.for_case(1))
+    while True:
+        obs, _, terminated, truncated, info = env.step(expert.predict(obs)[0])
+        if terminated or truncated:
+            break
+    plan = expert.plans[0].solution
+    assert plan.t[0] == pytest.approx(0.1, abs=1e-9) and plan.feasible
+    assert info["is_success"] and info["orientation_error_deg"] < 1.0
