@@ -77,7 +77,6 @@ class ExpertPolicy:
         self.model = TwinBodyDynamics(self.params, rk4_substeps=2)
         self.plans: dict[int, Plan] = {}
         self._last_time: dict[int, float] = {}
-        self.solve_times: list[float] = []
 
     @classmethod
     def for_env(cls, env, **kwargs) -> ExpertPolicy:
@@ -148,7 +147,6 @@ class ExpertPolicy:
     def _plan(self, obs: Array, t: float) -> Plan:
         drop = self._drop_from_obs(obs, t)
         solution = self.ocp.solve(drop)
-        self.solve_times.append(solution.solve_time)
         solution.t = solution.t + t
         # The optimal torques at the env's rate (each shooting interval spans whole control periods).
         h = self.control_period

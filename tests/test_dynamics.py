@@ -55,6 +55,21 @@ def test_analytic_model_agrees_with_mujoco_over_a_full_fall(seed, scale):
     assert np.abs(H).max() < 1e-7 * max(spin, 1e-6)
 
 
+def test_joint_damping_acts_the_same_in_both_models():
+    env = TwinBodyEnv(joint_damping=2e-5)  # N·m·s/rad
+    env.reset(seed=4)
+    taus, dts, obs, limited = mujoco_fall(env, np.random.default_rng(4).uniform(-0.1, 0.1, size=(300, 2)))
+    assert not limited
+    damped = TwinBodyDynamics(env.params, rk4_substeps=10)
+    undamped = TwinBodyDynamics(env.params.replace(joint_damping=0.0), rk4_substeps=10)
+    x0 = damped.state_from_posture(env.drop.posture)
+    x_damped, x_free = (m.simulate(x0, taus, dts)[-1] for m in (damped, undamped))
+    # Damping changes the outcome visibly, and both models agree on the change.
+    assert np.degrees(np.abs(x_damped[4:6] - x_free[4:6])).max() > 1.0
+    np.testing.assert_allclose(np.degrees(x_damped[4:6]), np.degrees(obs[15:17]), atol=0.1)
+    assert math.degrees(posture.geodesic_angle(damped.orientation(x_damped), obs[0:9].reshape(3, 3))) < 0.1
+
+
 def test_mass_matrix_is_symmetric_positive_definite_and_matches_the_plates():
     p = TwinBodyParams()
     dyn = TwinBodyDynamics(p)

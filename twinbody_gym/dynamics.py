@@ -101,7 +101,7 @@ class TwinBodyDynamics:
         v_rel = ca.cross(omega_L, rho) + rho_dot
         T = 0.5 * ca.dot(omega_L, I @ omega_L) + 0.5 * ca.dot(omega_R, I @ omega_R) + 0.5 * mu * ca.dot(v_rel, v_rel)
         M = ca.hessian(T, nu)[0]
-        return {"theta": theta, "nu": nu, "T": T, "M": M, "rho": rho}
+        return {"theta": theta, "nu": nu, "T": T, "M": M}
 
     @cached_property
     def mass_matrix(self) -> ca.Function:

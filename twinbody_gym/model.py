@@ -59,7 +59,7 @@ def build_mjcf(params: TwinBodyParams) -> str:
     return f"""<mujoco model="twinbody">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{p.timestep:.12g}" integrator="RK4" gravity="0 0 {-p.gravity:.12g}"
-          viscosity="{p.air_drag:.12g}" density="0"/>
+          viscosity="0" density="0"/>
   <visual>
     <global offwidth="640" offheight="480"/>
     <headlight ambient="0.25 0.25 0.25" diffuse="0.4 0.4 0.4" specular="0.1 0.1 0.1"/>

@@ -53,7 +53,6 @@ class TwinBodyParams:
         theta_R2_range: range of θR2 (rad).
         gravity: magnitude ``g`` of gravity (m/s²).
         joint_damping: viscous damping of both hinges (N·m·s/rad); the paper's ``D`` (Eq. 12). 0 by default.
-        air_drag: linear drag coefficient on both bodies (MuJoCo ``viscosity``, Pa·s); 0 by default.
         timestep: MuJoCo integration step (s).
     """
 
@@ -67,7 +66,6 @@ class TwinBodyParams:
     theta_R2_range: tuple[float, float] = (math.radians(-90.0), math.radians(90.0))
     gravity: float = STANDARD_GRAVITY
     joint_damping: float = 0.0
-    air_drag: float = 0.0
     timestep: float = 0.001
 
     def __post_init__(self) -> None:
@@ -79,10 +77,8 @@ class TwinBodyParams:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        for name in ("joint_damping", "air_drag"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not (math.isfinite(self.joint_damping) and self.joint_damping >= 0):
+            raise ValueError(f"joint_damping must be a finite number >= 0, got {self.joint_damping!r}")
         if len(self.inertia) != 3 or not all(math.isfinite(v) and v > 0 for v in self.inertia):
             raise ValueError(f"inertia must be three finite numbers > 0, got {self.inertia!r}")
         a, b, c = sorted(self.inertia)
