@@ -27,23 +27,6 @@ from twinbody_gym.posture import Array
 from twinbody_gym.targets import FACE_NORMALS, Target, face_target
 
 
-def _rotvec(R: Array) -> Array:
-    """Rotation vector (rad) of a rotation matrix."""
-    q = posture.matrix_to_quat(R)
-    s = np.linalg.norm(q[1:])
-    return np.zeros(3) if s < 1e-12 else 2.0 * math.atan2(s, q[0]) * q[1:] / s
-
-
-def _expmap(v: Array) -> Array:
-    """Rotation matrix of a rotation vector."""
-    angle = float(np.linalg.norm(v))
-    if angle < 1e-12:
-        return np.eye(3)
-    k = v / angle
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
-
-
 @dataclass
 class Plan:
     """An optimal trajectory at the env's control rate, and its LQR gains."""
@@ -116,7 +99,12 @@ class ExpertPolicy:
     def _error(x_ref: Array, obs: Array) -> Array:
         R_ref = posture.quat_to_matrix(x_ref[0:4])
         R = obs[0:9].reshape(3, 3)
-        return np.r_[_rotvec(R_ref.T @ R), obs[15:17] - x_ref[4:6], obs[9:12] - x_ref[6:9], obs[17:19] - x_ref[9:11]]
+        return np.r_[
+            posture.rotation_vector(R_ref.T @ R),
+            obs[15:17] - x_ref[4:6],
+            obs[9:12] - x_ref[6:9],
+            obs[17:19] - x_ref[9:11],
+        ]
 
     def _drop_from_obs(self, obs: Array, t: float) -> Drop:
         """The drop as the device sees it now; a plan made mid-fall uses the equivalent release height."""
@@ -183,7 +171,7 @@ class ExpertPolicy:
 
         def advance(dx: Array, du: Array) -> Array:
             xp = x.copy()
-            xp[0:4] = posture.matrix_to_quat(posture.quat_to_matrix(x[0:4]) @ _expmap(dx[0:3]))
+            xp[0:4] = posture.matrix_to_quat(posture.quat_to_matrix(x[0:4]) @ posture.rotation_from_vector(dx[0:3]))
             xp[4:6] += dx[3:5]
             xp[6:11] += dx[5:10]
             return np.asarray(step(xp, (u + du) * tau_max, h)).ravel()
@@ -192,7 +180,7 @@ class ExpertPolicy:
         R_nom = posture.quat_to_matrix(nominal[0:4])
 
         def error(xn: Array) -> Array:
-            return np.r_[_rotvec(R_nom.T @ posture.quat_to_matrix(xn[0:4])), xn[4:11] - nominal[4:11]]
+            return np.r_[posture.rotation_vector(R_nom.T @ posture.quat_to_matrix(xn[0:4])), xn[4:11] - nominal[4:11]]
 
         eps = 1e-6
         A = np.column_stack(

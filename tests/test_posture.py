@@ -93,3 +93,11 @@ def test_geodesic_and_direction_angles():
     assert posture.direction_angle([0, 0, 1], [0, 0, -1]) == pytest.approx(np.pi)
     assert posture.direction_angle([1, 0, 0], [1, 1e-9, 0]) == pytest.approx(1e-9, rel=1e-6)
     np.testing.assert_allclose(posture.wrap_angle([3 * np.pi, -np.pi / 2, np.pi]), [np.pi, -np.pi / 2, np.pi])
+
+
+def test_rotation_vector_round_trips():
+    for v in ([0.0, 0.0, 0.0], [0.3, -0.2, 0.1], [0.0, 3.0, 0.0]):
+        R = posture.rotation_from_vector(v)
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(posture.rotation_vector(R), v, atol=1e-12)
+    np.testing.assert_allclose(posture.rotation_from_vector([0, 0, 0.7]), posture.rot_z(0.7), atol=1e-15)

@@ -16,8 +16,9 @@ Reading of the paper (Sec. IV, Tables I-II; see ``DESIGN.md`` section 2):
   ``l/2`` from it (Eq. 4-5, whose ``b/2`` factor we read as the distance ``l/2``).
 * ``tau_max``: the paper's "2.5 kg-cm" is ambiguous (kgf·cm = 0.245 N·m, gf·cm = 2.45e-4 N·m).
   The default ``5e-3 N·m`` (51 gf·cm, a small geared micro-motor) is chosen from measured optimal
-  solutions (README, "Choice of tau_max"): both Table I cases are feasible with it, most random
-  drops of ``TwinBody-v0`` are, and the bound is active in part of them.
+  solutions (README, "Choice of tau_max"): both Table I cases are feasible with a wide margin,
+  while on random drops of ``TwinBody-v0`` the bound is active in part of the expert's solutions
+  and a part of the drops stays out of the expert's reach.
 """
 
 from __future__ import annotations

@@ -132,6 +132,24 @@ def body_R_rates(theta_R: ArrayLike, omega_L: ArrayLike, theta_R_dot: ArrayLike)
     )
 
 
+def rotation_vector(R: ArrayLike) -> Array:
+    """Rotation vector (axis times angle, rad) of a rotation matrix; the log map of SO(3)."""
+    q = matrix_to_quat(R)
+    s = np.linalg.norm(q[1:])
+    return np.zeros(3) if s < 1e-12 else 2.0 * np.arctan2(s, q[0]) * q[1:] / s
+
+
+def rotation_from_vector(v: ArrayLike) -> Array:
+    """Rotation matrix of a rotation vector (Rodrigues' formula); the exp map of SO(3)."""
+    v = np.asarray(v, dtype=float)
+    angle = float(np.linalg.norm(v))
+    if angle < 1e-12:
+        return np.eye(3)
+    k = v / angle
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
 def geodesic_angle(R_a: ArrayLike, R_b: ArrayLike) -> float:
     """Angle (rad, in [0, π]) of the rotation that takes ``R_a`` to ``R_b``."""
     q = matrix_to_quat(np.asarray(R_a, dtype=float).T @ np.asarray(R_b, dtype=float))

@@ -78,13 +78,11 @@ def face_target(face: str) -> Target:
     n = np.asarray(FACE_NORMALS[face])
     # The zero-yaw orientation that maps n to the downward vertical.
     axis = np.cross(n, _DOWN)
-    s, c = np.linalg.norm(axis), float(np.dot(n, _DOWN))
+    s = np.linalg.norm(axis)
     if s < 1e-12:
-        R = np.eye(3) if c > 0 else posture.rot_x(np.pi)
+        R = np.eye(3) if np.dot(n, _DOWN) > 0 else posture.rot_x(np.pi)
     else:
-        k = axis / s
-        K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-        R = np.eye(3) + s * K + (1 - c) * K @ K
+        R = posture.rotation_from_vector(axis / s * posture.direction_angle(n, _DOWN))
     return Target(name=face, R=R, face=face)
 
 
