@@ -1,4 +1,4 @@
-# Two entry points (see README): `make demo` (set up, then the main job) and `make test`.
+# Two entry points (see README): `make train` (set up, then the main job) and `make test`.
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -7,18 +7,26 @@ PY := $(VENV)/bin/python
 TORCH ?= torch==2.13.0
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test bench clean
+.PHONY: setup train evaluate demo test bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet "$(TORCH)"
-	$(PY) -m pip install --quiet -e ".[train,test]"
+	$(PY) -m pip install --quiet -e ".[train,zoo,test]"
 	touch $@
 
 setup: $(VENV)/.installed
 
-# The main job until train.py lands: the expert solves the paper's two drops, figures in docs/.
+# The main job: SAC with the default configuration (agents/sac.py), into a fresh folder under runs/.
+train: setup
+	$(PY) train.py
+
+# The landing report of the shipped policy against the expert and the baselines (README's table).
+evaluate: setup
+	$(PY) evaluate.py --json docs/report/report.json --plots docs/report
+
+# The expert solves the paper's two drops, figures in docs/.
 demo: setup
 	$(PY) -m twinbody_gym.optimal_control --case 1 --plot docs/case1.png
 	$(PY) -m twinbody_gym.optimal_control --case 2 --plot docs/case2.png

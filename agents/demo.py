@@ -10,6 +10,7 @@ import numpy as np
 
 from agents.expert import ExpertPolicy
 from twinbody_gym.optimal_control import Weights
+from twinbody_gym.plotting import pyplot
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -46,11 +47,7 @@ def main(argv: list[str] | None = None) -> None:
         f"torque energy {info['torque_energy_total']:.3g} N²·m²·s"
     )
     if args.frames:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
+        plt = pyplot()
         picks = np.linspace(0, len(frames) - 1, 6).round().astype(int)
         plt.imsave(args.frames, np.concatenate([frames[i] for i in picks], axis=1))
         print(f"  frames: {args.frames}")

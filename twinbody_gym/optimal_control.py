@@ -48,6 +48,7 @@ from twinbody_gym.cases import Drop, case_drop
 from twinbody_gym.dynamics import NU, NX, NZ, TwinBodyDynamics, quat_multiply, quat_to_matrix_sx, rx, ry
 from twinbody_gym.model import half_sizes, plate_vertices
 from twinbody_gym.params import TwinBodyParams
+from twinbody_gym.plotting import draw_fig34, pyplot
 from twinbody_gym.posture import Array
 from twinbody_gym.targets import Target
 
@@ -292,6 +293,12 @@ class LandingOCP:
         face_offset = ca.dot(ca.fabs(n), ca.DM(half_sizes(p)))  # distance of that face from L's CoM
         return (face_offset - n.T @ vertices).T
 
+    def compile(self) -> None:
+        """With ``jit``, compile the dynamics now rather than in the first solve (for fair timings)."""
+        if self.jit:
+            for step in (self.dynamics.step_zero_momentum, self.dynamics.step):
+                self._compiled(step)
+
     def _compiled(self, step: ca.Function) -> ca.Function:
         name = step.name()
         if name not in self._jitted:
@@ -438,27 +445,10 @@ class LandingOCP:
 # ---------------------------------------------------------------------- command line and figures
 def plot_solution(solution: Solution, path: str, title: str = "") -> None:
     """The paper's Fig. 3/4 view: (a) input torques, (b) angular velocities, (c) angular positions."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     q, qd = solution.posture_history()
-    t = solution.t
     fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
-    axes[0].step(t[:-1], solution.tau[:, 0] * 1e3, where="post", label="τx")
-    axes[0].step(t[:-1], solution.tau[:, 1] * 1e3, where="post", label="τy")
-    axes[0].set_ylabel("(a) torque (mN·m)")
-    names = ["θL1", "θL2", "θL3", "θR1", "θR2"]
-    for i, name in enumerate(names):
-        axes[1].plot(t, qd[:, i], label=f"d{name}/dt")
-        axes[2].plot(t, np.degrees(q[:, i]), label=name)
-    axes[1].set_ylabel("(b) angular velocity (rad/s)")
-    axes[2].set_ylabel("(c) angular position (deg)")
-    axes[2].set_xlabel("time (s)")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8, ncol=3)
+    draw_fig34(axes, solution.t, solution.tau, q, qd)
     fig.suptitle(
         title or f"{solution.status}: error {solution.orientation_error_deg:.3f}°, energy {solution.energy:.3g} N²m²s"
     )

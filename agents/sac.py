@@ -1,0 +1,213 @@
+"""SAC for the twin-body landing task: every hyperparameter in one place.
+
+:class:`SACConfig` is the single source of truth for a training run: ``train.py`` builds the env
+and the model from it and writes it as ``config.json`` beside the model, so a run can be read,
+repeated and resumed from its folder alone. The defaults are the configuration the shipped
+policy was trained with (see the README for how they were chosen and what they reach).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import twinbody_gym  # registers the env ids
+
+CONFIG_FILE = "config.json"
+#: The SAC policy shipped with the package (trained by ``python train.py``; see the README).
+PRETRAINED_MODEL = Path(__file__).parent / "pretrained" / "sac_TwinBody-v0.zip"
+
+
+@dataclass
+class SACConfig:
+    """A SAC run on a twinbody_gym env (stable-baselines3 names and units).
+
+    ``env_kwargs`` go to ``gymnasium.make``; they change the reward's weights only, never the drop
+    distribution or the success criterion, so success rates stay comparable with the expert's.
+    """
+
+    env_id: str = "TwinBody-v0"
+    # The landing dominates the return: at the env's default weights (1/rad, 0.1 s/rad) full torque
+    # through a whole fall costs as much as 1 rad of error, and SAC learned to stay still.
+    env_kwargs: dict[str, Any] = field(default_factory=lambda: {"orientation_weight": 10.0, "velocity_weight": 1.0})
+    total_timesteps: int = 200_000
+    seed: int = 0
+    n_envs: int = 1
+    learning_rate: float = 3e-4
+    buffer_size: int = 200_000  # every transition of the default run (a checkpointed buffer is ~110 MB)
+    learning_starts: int = 5_000
+    batch_size: int = 256
+    tau: float = 0.005
+    gamma: float = 0.99
+    # n-step returns carry the landing reward back faster than one-step TD (SB3's NStepReplayBuffer).
+    n_steps: int = 1
+    train_freq: int = 1
+    gradient_steps: int = 1
+    ent_coef: str | float = "auto"
+    net_arch: list[int] = field(default_factory=lambda: [256, 256])
+    # Training-only reward terms (TrainingReward below); the env's own reward stays as documented.
+    shaping_weight: float = 10.0
+    success_bonus: float = 20.0
+    contact_penalty: float = 10.0
+    # Expert landings put in the replay buffer before learning starts (agents/demonstrations.py).
+    demo_drops: int = 100
+    demo_seed: int = 2_000_000
+    # Share of every batch drawn from the demonstrations (RLPD's symmetric sampling); 0: they are
+    # ordinary replay-buffer entries that the online data outnumbers.
+    demo_fraction: float = 0.5
+    # Periodic evaluation on fixed drops (seeds eval_seed, eval_seed + 1, ...), never seen in training.
+    eval_freq: int = 10_000
+    eval_episodes: int = 100
+    eval_seed: int = 1_000_000
+    checkpoint_freq: int = 10_000
+
+    def __post_init__(self) -> None:
+        for name in (
+            "total_timesteps",
+            "n_envs",
+            "n_steps",
+            "batch_size",
+            "eval_freq",
+            "eval_episodes",
+            "checkpoint_freq",
+        ):
+            value = getattr(self, name)
+            if not isinstance(value, int | np.integer) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.demo_drops < 0:
+            raise ValueError(f"demo_drops must be >= 0, got {self.demo_drops!r}")
+        for name in ("shaping_weight", "success_bonus", "contact_penalty"):
+            if not np.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
+        if not 0 <= self.demo_fraction < 1:
+            raise ValueError(f"demo_fraction must be in [0, 1), got {self.demo_fraction!r}")
+        if self.demo_fraction and self.n_steps > 1:
+            raise ValueError("demo_fraction > 0 and n_steps > 1 cannot be combined (SB3 has one buffer class per run)")
+        if not 0 < self.gamma <= 1:
+            raise ValueError(f"gamma must be in (0, 1], got {self.gamma!r}")
+        if self.env_id not in twinbody_gym.ENV_IDS:
+            raise ValueError(f"unknown env id {self.env_id!r}; train.py knows {', '.join(twinbody_gym.ENV_IDS)}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> SACConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown SACConfig fields {unknown}")
+        return cls(**values)
+
+    def save(self, directory: str | Path) -> Path:
+        path = Path(directory) / CONFIG_FILE
+        path.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        return path
+
+    @classmethod
+    def read(cls, path: str | Path) -> SACConfig:
+        """A configuration from a JSON file (``config.json`` of a run)."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"config file not found: {path}")
+        try:
+            values = json.loads(path.read_text())
+        except json.JSONDecodeError as err:
+            raise ValueError(f"config file {path} is not JSON: {err}") from None
+        return cls.from_dict(values)
+
+    @classmethod
+    def load(cls, directory: str | Path) -> SACConfig:
+        """The configuration of the run in ``directory``."""
+        return cls.read(Path(directory) / CONFIG_FILE)
+
+    def sac_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of ``stable_baselines3.SAC`` (besides policy, env, seed, logging)."""
+        return {
+            "learning_rate": self.learning_rate,
+            "buffer_size": self.buffer_size,
+            "learning_starts": self.learning_starts,
+            "batch_size": self.batch_size,
+            "tau": self.tau,
+            "gamma": self.gamma,
+            "n_steps": self.n_steps,
+            "train_freq": self.train_freq,
+            "gradient_steps": self.gradient_steps,
+            "ent_coef": self.ent_coef,
+            "policy_kwargs": {"net_arch": list(self.net_arch)},
+        }
+
+
+class TrainingReward(gym.Wrapper):
+    r"""The env's reward plus potential-based shaping and a success bonus, for training only.
+
+    ``r' = r + w (e(s) - γ e(s'))`` with ``e`` the L-body's current orientation error to the target
+    (rad) and ``e(s') = 0`` after landing: Ng et al.'s (1999) potential ``Φ = -w e`` gives a dense
+    signal while leaving the optimal policy of the env's return unchanged (the terms telescope to
+    ``w e(s_0)``, a constant of the drop). On landing, ``success_bonus`` is added to a success and
+    ``contact_penalty`` taken from a first contact off the target face (R-body first, or another
+    face of L): the env's reward holds the rate bound only weakly and the face-contact rule not at all.
+    """
+
+    def __init__(
+        self, env: gym.Env, shaping_weight: float, success_bonus: float, gamma: float, contact_penalty: float = 0.0
+    ) -> None:
+        super().__init__(env)
+        self.shaping_weight = shaping_weight
+        self.success_bonus = success_bonus
+        self.contact_penalty = contact_penalty
+        self.gamma = gamma
+        self._error = 0.0
+
+    def _orientation_error(self, obs: np.ndarray) -> float:
+        return float(self.env.unwrapped.target.orientation_error(obs[0:9].reshape(3, 3)))
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._error = self._orientation_error(obs)
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        error = 0.0 if terminated else self._orientation_error(obs)
+        reward += self.shaping_weight * (self._error - self.gamma * error)
+        self._error = error
+        if terminated:
+            if info.get("is_success"):
+                reward += self.success_bonus
+            target = self.env.unwrapped.target
+            if target.yaw_free and not (info["contact_body"] == "L" and target.face in info["contact_faces"]):
+                reward -= self.contact_penalty
+        return obs, reward, terminated, truncated, info
+
+
+def make_training_env(config: SACConfig) -> gym.Env:
+    """One training env of a run: ``gym.make(env_id, **env_kwargs)`` with :class:`TrainingReward`."""
+    env = gym.make(config.env_id, **config.env_kwargs)
+    return TrainingReward(env, config.shaping_weight, config.success_bonus, config.gamma, config.contact_penalty)
+
+
+class FixedDrops(gym.Wrapper):
+    """Resets through a fixed list of seeds, in order and cycling: every evaluation sees the same drops."""
+
+    def __init__(self, env: gym.Env, seeds: list[int]) -> None:
+        super().__init__(env)
+        if not seeds:
+            raise ValueError("FixedDrops needs at least one seed")
+        self.seeds = list(seeds)
+        self._next = 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        drop_seed = self.seeds[self._next % len(self.seeds)]
+        self._next += 1
+        return self.env.reset(seed=drop_seed, options=options)
+
+
+def eval_seeds(config: SACConfig) -> list[int]:
+    return list(range(config.eval_seed, config.eval_seed + config.eval_episodes))

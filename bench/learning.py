@@ -1,0 +1,135 @@
+"""Learning curves of SAC on TwinBody-v0: success and torque energy against env steps and wall clock.
+
+Reads the periodic evaluations that ``train.py`` writes (``eval/landing.npz``: the same fixed drops
+at every evaluation) from one run folder per seed, and plots the mean and the spread across seeds.
+
+    python train.py --seed 1 --out runs/seed1        # one run per seed (seed 0: the shipped run)
+    python bench/learning.py runs/shipped runs/seed1 runs/seed2 --plot docs/learning.png \\
+        --json bench/results/learning.json --expert
+
+With ``--expert`` the expert is run on the same evaluation drops and the last line is the ratio of
+SAC's final success rate (mean over seeds) to the expert's; otherwise SAC's final success rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from agents.sac import SACConfig, eval_seeds
+from twinbody_gym.plotting import pyplot
+
+
+def load_run(run: Path) -> dict[str, np.ndarray]:
+    file = run / "eval" / "landing.npz"
+    if not file.is_file():
+        raise FileNotFoundError(f"no evaluations in {run} (expected {file})")
+    with np.load(file) as data:
+        return {k: data[k] for k in data.files}
+
+
+def curves(runs: list[Path]) -> dict:
+    """Per run: timesteps, wall time (min), success rate and mean torque energy of each evaluation."""
+    out = {}
+    for run in runs:
+        d = load_run(run)
+        out[str(run)] = {
+            "seed": SACConfig.load(run).seed,
+            "timesteps": d["timesteps"].tolist(),
+            "wall_minutes": (d["wall_time"] / 60).tolist(),
+            "success_rate": d["success"].mean(axis=1).tolist(),
+            "energy_mean": d["energy"].mean(axis=1).tolist(),
+        }
+    return out
+
+
+def first_reaching(steps: list[int], values: list[float], level: float) -> int | None:
+    return next((s for s, v in zip(steps, values) if v >= level), None)
+
+
+def plot(data: dict, path: Path, expert_rate: float | None) -> None:
+    plt = pyplot()
+    runs = list(data.values())
+    n = min(len(r["timesteps"]) for r in runs)
+    steps = np.array(runs[0]["timesteps"][:n])
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    for key, ax, label, scale in (
+        ("success_rate", axes[0], "landing success (%)", 100),
+        ("energy_mean", axes[1], "mean torque energy ((mN·m)²·s)", 1e6),
+    ):
+        values = np.array([r[key][:n] for r in runs]) * scale
+        for r in runs:
+            ax.plot(r["timesteps"], np.array(r[key]) * scale, color="tab:blue", alpha=0.25, lw=1)
+        ax.plot(steps, values.mean(0), color="tab:blue", lw=2, label=f"SAC, mean of {len(runs)} seeds")
+        ax.fill_between(steps, values.min(0), values.max(0), color="tab:blue", alpha=0.15, label="min-max")
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(label)
+    for r in runs:
+        axes[2].plot(r["wall_minutes"], np.array(r["success_rate"]) * 100, label=f"seed {r['seed']}")
+    axes[2].set_xlabel("wall clock on this machine (min, expert demonstrations included)")
+    axes[2].set_ylabel("landing success (%)")
+    if expert_rate is not None:
+        for ax in (axes[0], axes[2]):
+            ax.axhline(100 * expert_rate, color="k", ls="--", lw=1, label="expert")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("SAC on TwinBody-v0, evaluated on the same 100 drops")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def expert_success(config: SACConfig) -> float:
+    import gymnasium as gym
+
+    from agents.evaluation import run_policy
+    from agents.expert import ExpertPolicy
+    from twinbody_gym.optimal_control import LandingOCP
+
+    env = gym.make(config.env_id)
+    base = env.unwrapped
+    expert = ExpertPolicy.for_env(env, ocp=LandingOCP(base.params, control_period=base.dt, jit=True))
+    records = run_policy(env, expert, eval_seeds(config), name="expert")
+    return float(np.mean([r.success for r in records]))
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="+", type=Path, help="run folders of train.py, one per seed")
+    parser.add_argument("--plot", type=Path, default=None, help="PNG of the curves")
+    parser.add_argument("--json", type=Path, default=None, help="write the curves here")
+    parser.add_argument("--expert", action="store_true", help="run the expert on the same drops (minutes)")
+    args = parser.parse_args(argv)
+    try:
+        data = curves(args.runs)
+    except FileNotFoundError as err:
+        raise SystemExit(f"learning.py: error: {err}") from None
+    config = SACConfig.load(args.runs[0])
+    expert_rate = expert_success(config) if args.expert else None
+    finals = [r["success_rate"][-1] for r in data.values()]
+    for run, r in data.items():
+        reach = first_reaching(r["timesteps"], r["success_rate"], 0.9)
+        print(
+            f"{run}: seed {r['seed']}, final success {r['success_rate'][-1]:.2f} at {r['timesteps'][-1]} steps "
+            f"({r['wall_minutes'][-1]:.1f} min), best {max(r['success_rate']):.2f}, 90% reached at {reach or 'never'}"
+        )
+    if expert_rate is not None:
+        print(f"expert on the same {config.eval_episodes} drops: {expert_rate:.2f}")
+    if args.json:
+        payload = {"runs": data, "expert_success_rate": expert_rate, "eval_drops": eval_seeds(config)[:1]}
+        args.json.write_text(json.dumps(payload, indent=1) + "\n")
+    if args.plot:
+        plot(data, args.plot, expert_rate)
+        print(f"figure: {args.plot}")
+    if expert_rate:
+        print(f"sac_to_expert_success_ratio: {np.mean(finals) / expert_rate:.3f}")
+    else:
+        print(f"sac_final_success_rate: {np.mean(finals):.3f}")
+
+
+if __name__ == "__main__":
+    main()

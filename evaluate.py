@@ -1,0 +1,199 @@
+"""The landing report: every chosen policy on the same drops, side by side.
+
+    python evaluate.py                                   # shipped SAC, expert, zero, random; 200 drops
+    python evaluate.py --model runs/X/model.zip --policies sac,zero --episodes 50 --json report.json
+    python evaluate.py --plots docs/report                # PNG figures too
+
+Drop ``i`` is ``env.reset(seed=SEED + i)``. Per policy: landing success rate with its 95% Wilson
+interval, mean torque energy (N²·m²·s), energy relative to the expert on the drops both land,
+orientation error at landing (median, 95th percentile), the largest residual rate at landing, and
+the wall time per decision. The paper's two cases (Table I) are run too. Errors in the arguments
+(a missing model file, an unknown policy or env id) print one line and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+
+import twinbody_gym
+from agents.baselines import RandomPolicy, ZeroTorquePolicy
+from agents.evaluation import Trajectory, run_episode, run_policy, summarize
+from agents.sac import PRETRAINED_MODEL
+
+POLICIES = ("sac", "expert", "zero", "random")
+CASE_ENVS = {1: "TwinBody-Case1-v0", 2: "TwinBody-Case2-v0"}
+
+
+class UsageError(Exception):
+    """Bad input from the command line: reported in one line, exit status 2."""
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument(
+        "--model", type=Path, default=None, help=f"SAC model .zip (default: the shipped {PRETRAINED_MODEL.name})"
+    )
+    parser.add_argument("--policies", default=",".join(POLICIES), help=f"comma-separated, from {', '.join(POLICIES)}")
+    parser.add_argument("--env", default="TwinBody-v0", help="env id of the drops (default TwinBody-v0)")
+    parser.add_argument("--episodes", type=int, default=200, help="number of drops (default 200)")
+    parser.add_argument("--seed", type=int, default=0, help="drop i is reset(seed=SEED + i) (default 0)")
+    parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the full report here")
+    parser.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write PNG figures here")
+    parser.add_argument("--no-cases", action="store_true", help="skip the paper's two cases")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return parser.parse_args(argv)
+
+
+def check_args(args: argparse.Namespace) -> list[str]:
+    names = [n.strip() for n in args.policies.split(",") if n.strip()]
+    unknown = [n for n in names if n not in POLICIES]
+    if unknown or not names:
+        raise UsageError(
+            f"unknown policy {', '.join(map(repr, unknown)) or repr(args.policies)}; choose from {', '.join(POLICIES)}"
+        )
+    if args.env not in gym.registry:
+        raise UsageError(f"unknown env id {args.env!r}; registered: {', '.join(twinbody_gym.ENV_IDS)}")
+    if args.episodes < 1:
+        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
+    return list(dict.fromkeys(names))
+
+
+def load_sac(path: Path | None):
+    from stable_baselines3 import SAC
+
+    path = PRETRAINED_MODEL if path is None else path
+    if not path.is_file():
+        raise UsageError(f"model file not found: {path}")
+    try:
+        return SAC.load(path, device="cpu")
+    except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError, OSError) as err:
+        raise UsageError(f"cannot read model file {path}: {type(err).__name__}: {err}") from None
+
+
+def make_policy(name: str, env: gym.Env, sac: Any, drops: int = 1) -> Any:
+    if name == "sac":
+        return sac
+    if name == "zero":
+        return ZeroTorquePolicy()
+    if name == "random":
+        return RandomPolicy(seed=0)
+    from agents.expert import ExpertPolicy
+    from twinbody_gym.optimal_control import LandingOCP, Weights
+
+    base = env.unwrapped
+    weights = Weights.for_case(base.case) if base.case else None
+    # Compiling the NLP (about a minute) makes each solve about 5x faster: worth it from ~20 drops.
+    ocp = LandingOCP(base.params, weights, control_period=base.dt, jit=drops >= 20)
+    ocp.compile()  # before the clock runs: the decision times are those of solves, not of the compiler
+    return ExpertPolicy.for_env(env, ocp=ocp)
+
+
+def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
+    sac = load_sac(args.model) if "sac" in names else None
+    env = gym.make(args.env)
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    # The expert first: the other policies' energy ratios are taken against it.
+    order = sorted(names, key=lambda n: n != "expert")
+    records = {
+        n: run_policy(env, make_policy(n, env, sac, len(seeds)), seeds, n, progress=not args.no_progress) for n in order
+    }
+    expert = records.get("expert")
+    report: dict[str, Any] = {
+        "env": args.env,
+        "seed": args.seed,
+        "episodes": args.episodes,
+        "model": None if sac is None else str(args.model or f"agents/pretrained/{PRETRAINED_MODEL.name}"),
+        "policies": {n: summarize(records[n], expert) for n in names},
+        "drops": [r.to_dict() for n in names for r in records[n]],
+    }
+    if not args.no_cases:
+        report["cases"] = {}
+        report["trajectories"] = {}
+        for case, env_id in CASE_ENVS.items():
+            case_env = gym.make(env_id)
+            report["cases"][f"case{case}"], report["trajectories"][f"case{case}"] = {}, {}
+            for n in names:
+                traj = Trajectory()
+                record = run_episode(case_env, make_policy(n, case_env, sac), seed=0, name=n, trajectory=traj)
+                report["cases"][f"case{case}"][n] = record.to_dict()
+                report["trajectories"][f"case{case}"][n] = traj
+    return report
+
+
+def print_table(report: dict[str, Any]) -> None:
+    print(f"\n{report['episodes']} drops of {report['env']} (seed {report['seed']}); model {report['model']}")
+    header = (
+        f"{'policy':<8} {'success':>8} {'95% CI':>13} {'energy':>10} {'vs expert':>9} "
+        f"{'err med':>8} {'err p95':>8} {'rate med':>8} {'ms/step':>8} {'1st ms':>8}"
+    )
+    print(header)
+    print("-" * len(header))
+    for name, s in report["policies"].items():
+        lo, hi = s["success_ci95"]
+        ratio = "-" if s["energy_ratio_to_expert"] is None else f"{s['energy_ratio_to_expert']:.2f}x"
+        print(
+            f"{name:<8} {s['success_rate']:>8.1%} {f'{lo:.0%}-{hi:.0%}':>13} {s['energy_mean']:>10.3g} {ratio:>9} "
+            f"{_deg(s['orientation_error_deg_median'])} {_deg(s['orientation_error_deg_p95'])} "
+            f"{_num(s['max_rate_median'])} {s['decision_time_ms_mean']:>8.3f} {s['first_decision_ms_median']:>8.1f}"
+        )
+    print(
+        "energy: mean torque energy (N²·m²·s); vs expert: on the drops both land; err: orientation error at landing "
+        "(deg); rate: largest body or hinge rate at landing (rad/s); ms/step: mean decision time; 1st ms: median "
+        "time of a drop's first decision (the expert's plan)"
+    )
+    for case, results in report.get("cases", {}).items():
+        cells = ", ".join(
+            f"{n} {'success' if r['success'] else 'fail'} ({r['orientation_error_deg']:.2f}°, {r['energy']:.3g})"
+            for n, r in results.items()
+        )
+        print(f"{case}: {cells}")
+
+
+def _deg(value: float | None) -> str:
+    return f"{'-':>8}" if value is None else f"{value:>8.2f}"
+
+
+def _num(value: float | None) -> str:
+    return f"{'-':>8}" if value is None else f"{value:>8.3f}"
+
+
+def write_outputs(report: dict[str, Any], args: argparse.Namespace) -> None:
+    trajectories = report.pop("trajectories", {})
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=1) + "\n")
+        print(f"report: {args.json}")
+    if args.plots:
+        from agents.plots import plot_case, plot_summary
+
+        args.plots.mkdir(parents=True, exist_ok=True)
+        plot_summary(report, args.plots / "success_energy.png")
+        for case, by_policy in trajectories.items():
+            shown = {n: (t, report["cases"][case][n]) for n, t in by_policy.items() if n in ("sac", "expert")}
+            if shown:
+                plot_case(shown, args.plots / f"{case}.png", f"{case}: {' vs '.join(shown)}")
+        print(f"figures: {args.plots}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        names = check_args(args)
+        report = evaluate(args, names)
+    except UsageError as err:
+        print(f"evaluate.py: error: {err}", file=sys.stderr)
+        return 2
+    print_table(report)
+    write_outputs(report, args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,308 @@
+"""train.py, evaluate.py and the SAC set-up: API contracts, resume, interruption and the error paths.
+
+Tiny step counts only: learning quality is measured in bench/, not here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import evaluate
+import train
+from agents import demonstrations
+from agents.evaluation import wilson_interval
+from agents.sac import PRETRAINED_MODEL, FixedDrops, SACConfig, TrainingReward
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--eval-freq", "150", "--eval-episodes", "2", "--demo-drops", "0", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory) -> Path:
+    """A 300-step train.py run (no gradient step yet: learning starts later)."""
+    run = tmp_path_factory.mktemp("train") / "run"
+    assert train.main(["--timesteps", "300", "--out", str(run), *TINY]) == 0
+    return run
+
+
+def test_short_run_writes_everything(short_run: Path) -> None:
+    files = ("model.zip", "config.json", "final_eval.json", "eval/evaluations.npz", "checkpoints/sac_300_steps.zip")
+    for name in files:
+        assert (short_run / name).is_file(), name
+    assert list((short_run / "checkpoints").glob("sac_replay_buffer_*_steps.pkl"))
+    assert any((short_run / "tb").rglob("events.out.tfevents.*"))
+    config = SACConfig.load(short_run)
+    assert config.total_timesteps == 300 and config.eval_episodes == 2
+    assert json.loads((short_run / "final_eval.json").read_text())["episodes"] == 2
+    lines = (short_run / "0.monitor.csv").read_text().splitlines()
+    assert "is_success" in lines[1] and len(lines) > 3  # header, column names, episodes
+
+
+def test_evaluate_loads_the_trained_model(short_run: Path, tmp_path: Path) -> None:
+    out = tmp_path / "report.json"
+    argv = ["--model", str(short_run / "model.zip"), "--policies", "sac,zero,random", "--episodes", "6", "--seed", "5"]
+    assert evaluate.main([*argv, "--json", str(out), "--no-progress", "--plots", str(tmp_path / "fig")]) == 0
+    report = json.loads(out.read_text())
+    assert {"env", "seed", "episodes", "model", "policies", "drops", "cases"} <= set(report)
+    assert report["env"] == "TwinBody-v0" and report["seed"] == 5 and report["episodes"] == 6
+    keys = {
+        "success_rate", "success_ci95", "episodes", "energy_mean", "energy_ratio_to_expert",
+        "orientation_error_deg_median", "orientation_error_deg_p95", "max_rate_median", "decision_time_ms_mean",
+    }  # fmt: skip
+    for name in ("sac", "zero", "random"):
+        stats = report["policies"][name]
+        assert keys <= set(stats)
+        records = [d for d in report["drops"] if d["policy"] == name]
+        assert [d["seed"] for d in records] == list(range(5, 11))
+        assert stats["success_rate"] == pytest.approx(np.mean([d["success"] for d in records]))
+        lo, hi = stats["success_ci95"]
+        assert 0 <= lo <= stats["success_rate"] <= hi <= 1
+        assert stats["energy_ratio_to_expert"] is None  # no expert in this report
+    assert report["policies"]["zero"]["energy_mean"] == 0.0
+    assert report["policies"]["random"]["energy_mean"] > 0.0
+    assert set(report["cases"]) == {"case1", "case2"}
+    for name in ("success_energy.png", "case1.png", "case2.png"):
+        assert (tmp_path / "fig" / name).stat().st_size > 10_000
+
+
+def test_every_policy_meets_the_same_drops(short_run: Path, tmp_path: Path) -> None:
+    """The zero-torque drop is fixed by the seed: two reports of it agree exactly."""
+    outs = [tmp_path / "a.json", tmp_path / "b.json"]
+    for policies, out in zip(("zero", "random,zero"), outs):
+        argv = f"--policies {policies} --episodes 3 --seed 7 --no-cases --no-progress --json".split()
+        assert evaluate.main([*argv, str(out)]) == 0
+    a, b = ([d for d in json.loads(o.read_text())["drops"] if d["policy"] == "zero"] for o in outs)
+    for x, y in zip(a, b):
+        assert x["orientation_error_deg"] == y["orientation_error_deg"]
+        assert x["landing_time"] == y["landing_time"]
+
+
+def test_resume_continues_the_step_count(short_run: Path, tmp_path: Path) -> None:
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(short_run, run)
+    assert train.main(["--resume", str(run), "--timesteps", "450", "--no-progress"]) == 0
+    from stable_baselines3 import SAC
+
+    assert SAC.load(run / "model.zip").num_timesteps == 450
+    assert (run / "checkpoints" / "sac_450_steps.zip").is_file()
+    # Only the newest replay buffer is kept; the evaluations before the resume survive.
+    assert [p.name for p in (run / "checkpoints").glob("*.pkl")] == ["sac_replay_buffer_450_steps.pkl"]
+    timesteps = np.load(run / "eval" / "evaluations.npz")["timesteps"]
+    assert list(timesteps) == [150, 300, 450]
+    landing = np.load(run / "eval" / "landing.npz")
+    assert list(landing["timesteps"]) == [150, 300, 450]
+    assert np.all(np.diff(landing["wall_time"]) > 0)
+    assert landing["success"].shape == landing["energy"].shape == (3, 2)
+    assert np.all(landing["energy"] >= 0)
+    assert SACConfig.load(run).total_timesteps == 450
+
+
+def test_ctrl_c_saves_and_resumes(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    cmd = [sys.executable, str(ROOT / "train.py"), "--timesteps", "100000", "--out", str(run), *TINY]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    monitor = run / "0.monitor.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (monitor.exists() and len(monitor.read_text().splitlines()) > 6):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert "--resume" in out
+    _, buffer, steps = train.latest_checkpoint(run)
+    assert steps > 0 and buffer is not None and buffer.is_file()
+
+
+def test_train_errors_exit_2(tmp_path: Path, short_run: Path, capsys) -> None:
+    assert train.main(["--resume", str(tmp_path / "nowhere")]) == 2
+    assert f"config file not found: {tmp_path / 'nowhere' / 'config.json'}" in capsys.readouterr().err
+    (tmp_path / "bad.json").write_text("{not json")
+    assert train.main(["--config", str(tmp_path / "bad.json")]) == 2
+    assert "bad.json is not JSON" in capsys.readouterr().err
+    assert train.main(["--out", str(short_run), "--timesteps", "10"]) == 2
+    assert "already holds a run" in capsys.readouterr().err
+    assert train.main(["--env", "NoSuchEnv-v9"]) == 2
+    assert "NoSuchEnv-v9" in capsys.readouterr().err
+    assert train.main(["--resume", str(short_run), "--seed", "3"]) == 2
+    assert "only --timesteps" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--model", "missing/model.zip", "--policies", "sac"], "model file not found: missing/model.zip"),
+        (["--policies", "sac,cat"], "unknown policy 'cat'"),
+        (["--env", "NoSuchEnv-v9", "--policies", "zero"], "unknown env id 'NoSuchEnv-v9'"),
+        (["--episodes", "0", "--policies", "zero"], "--episodes must be >= 1"),
+    ],
+)
+def test_evaluate_errors_exit_2(argv: list[str], message: str, capsys) -> None:
+    assert evaluate.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+def test_unreadable_model_is_one_line_exit_2(tmp_path: Path) -> None:
+    bad = tmp_path / "model.zip"
+    bad.write_bytes(b"not a zip file")
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "evaluate.py"), "--model", str(bad), "--policies", "sac"],
+        cwd=ROOT, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 2
+    assert proc.stderr.strip().startswith(f"evaluate.py: error: cannot read model file {bad}")
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+
+
+def test_shipped_policy_loads_and_acts() -> None:
+    from stable_baselines3 import SAC
+
+    assert PRETRAINED_MODEL.is_file()
+    model = SAC.load(PRETRAINED_MODEL, device="cpu")
+    env = gym.make("TwinBody-v0")
+    obs, _ = env.reset(seed=0)
+    action, _ = model.predict(obs, deterministic=True)
+    assert env.action_space.contains(action)
+    assert model.observation_space == env.observation_space
+
+
+def test_wilson_interval() -> None:
+    lo, hi = wilson_interval(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(0, 10)[1] == pytest.approx(0.2775, abs=1e-4)
+    assert wilson_interval(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)
+
+
+def test_fixed_drops_repeat() -> None:
+    env = FixedDrops(gym.make("TwinBody-v0"), [3, 4])
+    first = [env.reset()[0] for _ in range(4)]
+    np.testing.assert_array_equal(first[0], first[2])
+    np.testing.assert_array_equal(first[1], first[3])
+    assert not np.array_equal(first[0], first[1])
+    np.testing.assert_array_equal(first[0], gym.make("TwinBody-v0").reset(seed=3)[0])
+
+
+def test_config_round_trip_and_errors(tmp_path: Path) -> None:
+    config = SACConfig(total_timesteps=1234, seed=7)
+    config.save(tmp_path)
+    assert SACConfig.load(tmp_path) == config
+    with pytest.raises(ValueError, match="unknown SACConfig fields"):
+        SACConfig.from_dict({"learning_rat": 1e-3})
+    with pytest.raises(ValueError, match="total_timesteps must be a positive integer, got 0"):
+        SACConfig(total_timesteps=0)
+    with pytest.raises(ValueError, match="gamma"):
+        SACConfig(gamma=1.5)
+
+
+def test_rl_zoo3_trains_on_the_env(tmp_path: Path) -> None:
+    """The command researchers use: ``python -m rl_zoo3.train --algo sac --env TwinBody-v0 ...``."""
+    pytest.importorskip("rl_zoo3")
+    cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "sac", "--env", "TwinBody-v0"]
+    cmd += ["--gym-packages", "twinbody_gym", "-n", "2000", "-f", str(tmp_path)]
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env={**os.environ})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert list(tmp_path.rglob("TwinBody-v0.zip"))
+
+
+def test_training_reward_shaping_telescopes() -> None:
+    """With γ = 1 the shaping terms of an episode sum to w·e(s0): the env's optimum is unchanged."""
+    w = 3.0
+    env = gym.make("TwinBody-v0")
+    shaped = TrainingReward(gym.make("TwinBody-v0"), shaping_weight=w, success_bonus=0.0, gamma=1.0)
+    obs, _ = env.reset(seed=11)
+    shaped.reset(seed=11)
+    e0 = env.unwrapped.target.orientation_error(obs[0:9].reshape(3, 3))
+    total = 0.0
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        action = rng.uniform(-1, 1, 2)
+        _, r, terminated, _, _ = env.step(action)
+        _, r_shaped, terminated_shaped, _, _ = shaped.step(action)
+        assert terminated == terminated_shaped
+        total += r_shaped - r
+        if terminated:
+            break
+    assert terminated and e0 > 0.1
+    assert total == pytest.approx(w * e0, rel=1e-9)
+
+
+def test_success_bonus_only_on_success() -> None:
+    """The bonus comes on the landing step of a successful landing (the expert's Case 1), never otherwise."""
+    from agents.expert import ExpertPolicy
+
+    bonus = 7.0
+    for policy_name in ("zero", "expert"):
+        env = gym.make("TwinBody-Case1-v0")
+        shaped = TrainingReward(gym.make("TwinBody-Case1-v0"), 0.0, bonus, 0.99)
+        obs, _ = env.reset(seed=0)
+        shaped.reset(seed=0)
+        expert = ExpertPolicy.for_env(env) if policy_name == "expert" else None
+        while True:
+            action = expert.predict(obs)[0] if expert else np.zeros(2)
+            obs, r, terminated, _, info = env.step(action)
+            _, r_shaped, _, _, _ = shaped.step(action)
+            if terminated:
+                break
+            assert r_shaped == r
+        assert info["is_success"] == (policy_name == "expert")
+        assert r_shaped - r == pytest.approx(bonus if info["is_success"] else 0.0)
+
+
+def test_expert_demonstrations_fill_the_buffer(tmp_path: Path) -> None:
+    """Case 1: one expert landing, saved once, added to 1- and 2-env buffers episode by episode."""
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    config = SACConfig(env_id="TwinBody-Case1-v0", demo_drops=1)
+    demos = demonstrations.load_or_collect(config, tmp_path, progress=False)
+    n = len(demos["reward"])
+    assert (tmp_path / demonstrations.DEMO_FILE).is_file()
+    assert demos["success"][-1] and demos["done"][-1] and not demos["done"][:-1].any()
+    assert demos["obs"].shape == (n, 32) and demos["action"].shape == (n, 2)
+    np.testing.assert_array_equal(demos["obs"][1:], demos["next_obs"][:-1])
+    env = gym.make("TwinBody-Case1-v0")
+    one = ReplayBuffer(100, env.observation_space, env.action_space, n_envs=1)
+    assert demonstrations.add_to_buffer(one, demos) == n and one.pos == n
+    np.testing.assert_array_equal(one.observations[:n, 0], demos["obs"])
+    # Two envs, two episodes: one whole episode per env column, in order.
+    two_episodes = {k: np.concatenate([v, v]) for k, v in demos.items() if k != "seconds"}
+    two = ReplayBuffer(400, env.observation_space, env.action_space, n_envs=2)
+    assert demonstrations.add_to_buffer(two, two_episodes) == 2 * n and two.pos == n
+    np.testing.assert_array_equal(two.observations[:n, 1], demos["obs"])
+    np.testing.assert_array_equal(two.dones[:n, 0], demos["done"])
+    again = demonstrations.load_or_collect(config, tmp_path, progress=False)  # read back, not solved again
+    np.testing.assert_array_equal(again["action"], demos["action"])
+    with pytest.raises(ValueError, match="collected with another configuration"):
+        demonstrations.load_or_collect(SACConfig(env_id="TwinBody-Case1-v0", demo_drops=1, success_bonus=1.0), tmp_path)
+
+
+def test_same_seed_same_training(tmp_path: Path) -> None:
+    """Two runs of one configuration and seed, with gradient updates, end with identical weights."""
+    from stable_baselines3 import SAC
+
+    config = SACConfig(total_timesteps=400, learning_starts=200, batch_size=32, net_arch=[16, 16], demo_drops=0)
+    (tmp_path / "cfg").mkdir()
+    config.save(tmp_path / "cfg")
+    params = []
+    for name, seed in (("a", "0"), ("b", "0"), ("c", "1")):
+        argv = ["--config", str(tmp_path / "cfg" / "config.json"), "--out", str(tmp_path / name), "--seed", seed]
+        assert train.main([*argv, *TINY]) == 0
+        params.append(SAC.load(tmp_path / name / "model.zip").policy.state_dict())
+    assert params[0].keys() == params[1].keys()
+    for key in params[0]:
+        assert params[0][key].equal(params[1][key]), key
+    assert not all(params[0][key].equal(params[2][key]) for key in params[0])  # another seed, another run
+    first = np.load(tmp_path / "a" / "eval" / "landing.npz")["energy"]
+    np.testing.assert_array_equal(first, np.load(tmp_path / "b" / "eval" / "landing.npz")["energy"])

@@ -1,0 +1,332 @@
+"""Train SAC (stable-baselines3) on a twinbody_gym env.
+
+    python train.py                          # the default configuration (agents/sac.py: SACConfig)
+    python train.py --timesteps 50000 --seed 1 --out runs/try
+    python train.py --resume runs/try        # continue from its last checkpoint, replay buffer included
+
+The run folder holds ``config.json`` (the exact configuration), ``demos.npz`` (the expert's
+transitions), ``checkpoints/`` (a model every ``checkpoint_freq`` steps and the newest replay
+buffer), ``eval/`` (SB3's ``evaluations.npz`` and ``best_model.zip``, and ``landing.npz`` with the
+success, energy and orientation error of every evaluation drop and the wall clock), ``tb/``
+(TensorBoard), ``0.monitor.csv`` (every training episode), ``model.zip`` (the final model) and
+``final_eval.json``. Ctrl-C saves a checkpoint and exits; ``--resume`` picks it up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.monitor import Monitor
+
+from agents.demonstrations import DemoReplayBuffer, add_to_buffer, load_or_collect
+from agents.evaluation import run_policy, summarize
+from agents.sac import FixedDrops, SACConfig, eval_seeds, make_training_env
+
+CHECKPOINT_PREFIX = "sac"
+_CHECKPOINT = re.compile(rf"{CHECKPOINT_PREFIX}_(\d+)_steps\.zip$")
+
+
+class Checkpoints(CheckpointCallback):
+    """SB3's checkpoints, keeping only the newest replay buffer (each is hundreds of MB)."""
+
+    def _on_step(self) -> bool:
+        saved = self.n_calls % self.save_freq == 0
+        result = super()._on_step()
+        if saved:
+            prune_buffers(Path(self.save_path), keep=self.num_timesteps)
+        return result
+
+    def save_now(self) -> Path:
+        path = Path(self._checkpoint_path(extension="zip"))
+        self.model.save(path)
+        self.model.save_replay_buffer(self._checkpoint_path("replay_buffer_", extension="pkl"))
+        prune_buffers(Path(self.save_path), keep=self.num_timesteps)
+        return path
+
+
+class LandingEval(EvalCallback):
+    """SB3's periodic evaluation, plus the landings' torque energy and orientation error and the wall clock.
+
+    Beside SB3's ``evaluations.npz`` it writes ``landing.npz``: per evaluation ``timesteps``,
+    ``wall_time`` (s of training, summed over resumed sessions), and per drop ``success``,
+    ``energy`` (N²·m²·s) and ``orientation_error_deg``; also logged to TensorBoard.
+    """
+
+    def __init__(self, *args, wall_offset: float = 0.0, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.wall_offset = wall_offset
+        self.history: dict[str, list] = {k: [] for k in LANDING_KEYS}
+        self._drops: dict[str, list] = {"energy": [], "orientation_error_deg": []}
+
+    def _init_callback(self) -> None:
+        super()._init_callback()
+        self._started = time.time()
+
+    def _log_success_callback(self, locals_, globals_) -> None:
+        super()._log_success_callback(locals_, globals_)
+        info = locals_["info"]
+        if locals_["done"]:
+            self._drops["energy"].append(info["torque_energy_total"])
+            self._drops["orientation_error_deg"].append(info.get("orientation_error_deg", np.nan))
+
+    def _on_step(self) -> bool:
+        if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+            self._drops = {"energy": [], "orientation_error_deg": []}
+            result = super()._on_step()
+            h = self.history
+            h["timesteps"].append(self.num_timesteps)
+            h["wall_time"].append(self.wall_offset + time.time() - self._started)
+            h["success"].append(list(self._is_success_buffer))
+            h["energy"].append(self._drops["energy"])
+            h["orientation_error_deg"].append(self._drops["orientation_error_deg"])
+            self.logger.record("eval/energy_mean", float(np.mean(self._drops["energy"])))
+            self.logger.record(
+                "eval/orientation_error_deg_median", float(np.nanmedian(self._drops["orientation_error_deg"]))
+            )
+            if self.log_path is not None:
+                np.savez(Path(self.log_path).parent / "landing.npz", **{k: np.asarray(v) for k, v in h.items()})
+            return result
+        return super()._on_step()
+
+    def restore(self, log_path: Path) -> None:
+        """Carry on the records of the sessions before a resume (SB3 would start its files afresh)."""
+        file = log_path / "evaluations.npz"
+        if file.exists():
+            with np.load(file) as old:
+                self.evaluations_timesteps = list(old["timesteps"])
+                self.evaluations_results = [list(r) for r in old["results"]]
+                self.evaluations_length = [list(r) for r in old["ep_lengths"]]
+                if "successes" in old:
+                    self.evaluations_successes = [list(r) for r in old["successes"]]
+                if len(old["results"]):
+                    self.best_mean_reward = float(np.max(np.mean(old["results"], axis=1)))
+        file = log_path / "landing.npz"
+        if file.exists():
+            with np.load(file) as old:
+                self.history = {k: [list(v) if np.ndim(v) else v.item() for v in old[k]] for k in LANDING_KEYS}
+            if self.history["wall_time"]:
+                self.wall_offset = self.history["wall_time"][-1]
+
+
+LANDING_KEYS = ("timesteps", "wall_time", "success", "energy", "orientation_error_deg")
+
+
+def prune_buffers(directory: Path, keep: int) -> None:
+    for path in directory.glob(f"{CHECKPOINT_PREFIX}_replay_buffer_*_steps.pkl"):
+        if path.name != f"{CHECKPOINT_PREFIX}_replay_buffer_{keep}_steps.pkl":
+            path.unlink()
+
+
+def latest_checkpoint(run_dir: Path) -> tuple[Path, Path | None, int]:
+    """The newest checkpoint model of a run, its replay buffer (if kept) and its step count."""
+    found = [(int(m.group(1)), p) for p in (run_dir / "checkpoints").glob("*.zip") if (m := _CHECKPOINT.search(p.name))]
+    if not found:
+        raise FileNotFoundError(f"no checkpoint {CHECKPOINT_PREFIX}_<steps>_steps.zip in {run_dir / 'checkpoints'}")
+    steps, path = max(found)
+    buffer = path.with_name(f"{CHECKPOINT_PREFIX}_replay_buffer_{steps}_steps.pkl")
+    return path, (buffer if buffer.exists() else None), steps
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    defaults = SACConfig()
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default=None, help=f"env id (default {defaults.env_id})")
+    parser.add_argument(
+        "--timesteps", type=int, default=None, help=f"total env steps (default {defaults.total_timesteps})"
+    )
+    parser.add_argument("--seed", type=int, default=None, help=f"random seed (default {defaults.seed})")
+    parser.add_argument("--n-envs", type=int, default=None, help=f"parallel envs (default {defaults.n_envs})")
+    parser.add_argument(
+        "--eval-freq", type=int, default=None, help=f"env steps between evaluations ({defaults.eval_freq})"
+    )
+    parser.add_argument(
+        "--eval-episodes", type=int, default=None, help=f"drops per evaluation ({defaults.eval_episodes})"
+    )
+    parser.add_argument(
+        "--demo-drops", type=int, default=None, help=f"expert drops put in the replay buffer ({defaults.demo_drops})"
+    )
+    parser.add_argument("--config", type=Path, default=None, help="start from this config.json instead of the defaults")
+    parser.add_argument("--out", type=Path, default=None, help="run folder (default a fresh one under runs/)")
+    parser.add_argument("--resume", type=Path, default=None, metavar="DIR", help="continue the run in DIR")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar (logs to files only)")
+    return parser.parse_args(argv)
+
+
+def build_config(args: argparse.Namespace) -> SACConfig:
+    overrides = {
+        "env_id": args.env,
+        "total_timesteps": args.timesteps,
+        "seed": args.seed,
+        "n_envs": args.n_envs,
+        "eval_freq": args.eval_freq,
+        "eval_episodes": args.eval_episodes,
+        "demo_drops": args.demo_drops,
+    }
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if args.resume is None:
+        base = SACConfig().to_dict() if args.config is None else SACConfig.read(args.config).to_dict()
+        return SACConfig.from_dict({**base, **overrides})
+    fixed = {k: v for k, v in overrides.items() if k != "total_timesteps"}
+    if args.config is not None:
+        fixed["config"] = args.config
+    if fixed:
+        raise ValueError(
+            f"--resume continues the run's own configuration; only --timesteps may change, got {sorted(fixed)}"
+        )
+    return SACConfig.from_dict({**SACConfig.load(args.resume).to_dict(), **overrides})
+
+
+def make_eval_env(config: SACConfig) -> gym.Env:
+    env = gym.make(config.env_id, **config.env_kwargs)
+    return Monitor(FixedDrops(env, eval_seeds(config)))
+
+
+def train(config: SACConfig, run_dir: Path, resume: bool, progress: bool = True) -> int:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config.save(run_dir)
+    start_steps, demo_seconds = 0, 0.0
+    if resume:
+        checkpoint, buffer, start_steps = latest_checkpoint(run_dir)
+    # A resumed run draws fresh drops rather than replaying the first ones.
+    env = make_vec_env(
+        lambda: make_training_env(config),
+        n_envs=config.n_envs,
+        seed=config.seed + start_steps,
+        monitor_dir=str(run_dir),
+        monitor_kwargs={"info_keywords": ("is_success",)},
+    )
+    if resume:
+        model = SAC.load(checkpoint, env=env, tensorboard_log=str(run_dir / "tb"))
+        if buffer is not None:
+            model.load_replay_buffer(buffer)
+        print(f"resuming {run_dir} at step {model.num_timesteps} (replay buffer: {buffer or 'none, starts empty'})")
+    else:
+        symmetric = config.demo_drops > 0 and config.demo_fraction > 0
+        buffer_args = (
+            {"replay_buffer_class": DemoReplayBuffer, "replay_buffer_kwargs": {"demo_fraction": config.demo_fraction}}
+            if symmetric
+            else {}
+        )
+        model = SAC(
+            "MlpPolicy",
+            env,
+            seed=config.seed,
+            tensorboard_log=str(run_dir / "tb"),
+            **config.sac_kwargs(),
+            **buffer_args,
+        )
+        if config.demo_drops:
+            try:
+                demos = load_or_collect(config, run_dir, progress)
+            except ValueError as err:
+                print(f"train.py: error: {err}", file=sys.stderr)
+                return 2
+            demo_seconds = float(demos.get("seconds", 0.0))
+            buffer = model.replay_buffer
+            added = buffer.set_demonstrations(demos) if symmetric else add_to_buffer(buffer, demos)
+            print(
+                f"replay buffer seeded with {added} expert transitions ({int(demos['success'].sum())} successful landings)"
+            )
+    remaining = config.total_timesteps - model.num_timesteps
+    if remaining <= 0:
+        print(
+            f"{run_dir} already has {model.num_timesteps} of {config.total_timesteps} steps; raise --timesteps to go on"
+        )
+        return 0
+
+    per_env = max(1, config.n_envs)
+    checkpoints = Checkpoints(
+        save_freq=max(1, config.checkpoint_freq // per_env),
+        save_path=str(run_dir / "checkpoints"),
+        name_prefix=CHECKPOINT_PREFIX,
+        save_replay_buffer=True,
+    )
+    evaluation = LandingEval(
+        make_eval_env(config),
+        n_eval_episodes=config.eval_episodes,
+        eval_freq=max(1, config.eval_freq // per_env),
+        log_path=str(run_dir / "eval"),
+        best_model_save_path=str(run_dir / "eval"),
+        deterministic=True,
+        verbose=0,
+        wall_offset=demo_seconds,
+    )
+    evaluation.restore(run_dir / "eval")
+    checkpoints.init_callback(model)
+    started = time.time()
+    try:
+        model.learn(
+            remaining,
+            callback=CallbackList([checkpoints, evaluation]),
+            progress_bar=progress,
+            reset_num_timesteps=not resume,
+            tb_log_name="sac",
+        )
+    except KeyboardInterrupt:
+        path = checkpoints.save_now()
+        print(f"\ninterrupted at step {model.num_timesteps}: saved {path} and its replay buffer")
+        print(f"continue with: python train.py --resume {run_dir}")
+        return 130
+    model.save(run_dir / "model.zip")
+    checkpoints.save_now()
+    minutes = (time.time() - started) / 60
+
+    report = final_evaluation(model, config)
+    report["train_minutes_this_session"] = minutes
+    report["timesteps"] = model.num_timesteps
+    (run_dir / "final_eval.json").write_text(json.dumps(report, indent=2) + "\n")
+    print(f"\ntrained {model.num_timesteps} steps in {minutes:.1f} min (this session)")
+    print(f"  model:         {run_dir / 'model.zip'}")
+    print(f"  configuration: {run_dir / 'config.json'}")
+    print(f"  checkpoints:   {run_dir / 'checkpoints'}")
+    print(f"  evaluations:   {run_dir / 'eval'} (best_model.zip, evaluations.npz)")
+    print(f"  TensorBoard:   tensorboard --logdir {run_dir / 'tb'}")
+    lo, hi = report["success_ci95"]
+    print(
+        f"final evaluation on {report['episodes']} fixed drops of {config.env_id}: "
+        f"success {report['success_rate']:.1%} (95% CI {lo:.1%}-{hi:.1%})"
+    )
+    return 0
+
+
+def final_evaluation(model: SAC, config: SACConfig) -> dict:
+    """The final model on the evaluation drops, with the env's default reward (success does not depend on it)."""
+    env = gym.make(config.env_id)
+    return summarize(run_policy(env, model, eval_seeds(config), name="sac", progress=False))
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        config = build_config(args)
+        if args.resume is not None:
+            run_dir = args.resume
+            latest_checkpoint(run_dir)
+        else:
+            stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+            run_dir = args.out or Path("runs") / f"sac_{config.env_id}_seed{config.seed}_{stamp}"
+            if (run_dir / "checkpoints").exists():
+                raise ValueError(f"{run_dir} already holds a run; use --resume {run_dir} or another --out")
+    except (ValueError, FileNotFoundError, json.JSONDecodeError) as err:
+        print(f"train.py: error: {err}", file=sys.stderr)
+        return 2
+    try:
+        return train(config, run_dir, resume=args.resume is not None, progress=not args.no_progress)
+    except KeyboardInterrupt:  # before learning started (collecting demonstrations): nothing to save yet
+        print(f"\ninterrupted before the first training step; run the same command again to start {run_dir}")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
