@@ -212,7 +212,9 @@ def test_rl_zoo3_trains_on_the_env(tmp_path: Path) -> None:
     pytest.importorskip("rl_zoo3")
     cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "sac", "--env", "TwinBody-v0"]
     cmd += ["--gym-packages", "twinbody_gym", "-n", "2000", "-f", str(tmp_path)]
-    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env={**os.environ})
+    # One torch thread: with more, OpenMP's busy-waiting on a loaded 2-core machine slows it down many times.
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert list(tmp_path.rglob("TwinBody-v0.zip"))
 
