@@ -4,11 +4,13 @@ Reads the periodic evaluations that ``train.py`` writes (``eval/landing.npz``: t
 at every evaluation) from one run folder per seed, and plots the mean and the spread across seeds.
 
     python train.py --seed 1 --out runs/seed1        # one run per seed (seed 0: the shipped run)
+    python evaluate.py --policies expert --seed 1000000 --episodes 100 --no-cases \\
+        --json bench/results/expert_eval_drops.json   # the expert on the same evaluation drops
     python bench/learning.py runs/shipped runs/seed1 runs/seed2 --plot docs/learning.png \\
-        --json bench/results/learning.json --expert
+        --json bench/results/learning.json --expert-report bench/results/expert_eval_drops.json
 
-With ``--expert`` the expert is run on the same evaluation drops and the last line is the ratio of
-SAC's final success rate (mean over seeds) to the expert's; otherwise SAC's final success rate.
+With the expert's report on the evaluation drops (``--expert-report``) the last line is the ratio of SAC's final success rate (mean over seeds) to the expert's;
+otherwise SAC's final success rate.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.sac import SACConfig, eval_seeds
+from agents.sac import SACConfig
 from twinbody_gym.plotting import pyplot
 
 
@@ -54,7 +56,7 @@ def plot(data: dict, path: Path, expert_rate: float | None) -> None:
     plt = pyplot()
     runs = list(data.values())
     n = min(len(r["timesteps"]) for r in runs)
-    steps = np.array(runs[0]["timesteps"][:n])
+    steps = np.array(runs[0]["timesteps"][:n]) / 1e3
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
     for key, ax, label, scale in (
         ("success_rate", axes[0], "landing success (%)", 100),
@@ -62,14 +64,14 @@ def plot(data: dict, path: Path, expert_rate: float | None) -> None:
     ):
         values = np.array([r[key][:n] for r in runs]) * scale
         for r in runs:
-            ax.plot(r["timesteps"], np.array(r[key]) * scale, color="tab:blue", alpha=0.25, lw=1)
+            ax.plot(np.array(r["timesteps"]) / 1e3, np.array(r[key]) * scale, color="tab:blue", alpha=0.25, lw=1)
         ax.plot(steps, values.mean(0), color="tab:blue", lw=2, label=f"SAC, mean of {len(runs)} seeds")
         ax.fill_between(steps, values.min(0), values.max(0), color="tab:blue", alpha=0.15, label="min-max")
-        ax.set_xlabel("env steps")
+        ax.set_xlabel("env steps (thousands)")
         ax.set_ylabel(label)
     for r in runs:
         axes[2].plot(r["wall_minutes"], np.array(r["success_rate"]) * 100, label=f"seed {r['seed']}")
-    axes[2].set_xlabel("wall clock on this machine (min, expert demonstrations included)")
+    axes[2].set_xlabel("wall clock, this machine (min, with the demonstrations)")
     axes[2].set_ylabel("landing success (%)")
     if expert_rate is not None:
         for ax in (axes[0], axes[2]):
@@ -83,33 +85,26 @@ def plot(data: dict, path: Path, expert_rate: float | None) -> None:
     plt.close(fig)
 
 
-def expert_success(config: SACConfig) -> float:
-    import gymnasium as gym
-
-    from agents.evaluation import run_policy
-    from agents.expert import ExpertPolicy
-    from twinbody_gym.optimal_control import LandingOCP
-
-    env = gym.make(config.env_id)
-    base = env.unwrapped
-    expert = ExpertPolicy.for_env(env, ocp=LandingOCP(base.params, control_period=base.dt, jit=True))
-    records = run_policy(env, expert, eval_seeds(config), name="expert")
-    return float(np.mean([r.success for r in records]))
-
-
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", type=Path, help="run folders of train.py, one per seed")
     parser.add_argument("--plot", type=Path, default=None, help="PNG of the curves")
     parser.add_argument("--json", type=Path, default=None, help="write the curves here")
-    parser.add_argument("--expert", action="store_true", help="run the expert on the same drops (minutes)")
+    parser.add_argument(
+        "--expert-report", type=Path, default=None, help="evaluate.py's JSON of the expert on the evaluation drops"
+    )
     args = parser.parse_args(argv)
     try:
         data = curves(args.runs)
     except FileNotFoundError as err:
         raise SystemExit(f"learning.py: error: {err}") from None
     config = SACConfig.load(args.runs[0])
-    expert_rate = expert_success(config) if args.expert else None
+    expert_rate = None
+    if args.expert_report:
+        report = json.loads(args.expert_report.read_text())
+        if report["seed"] != config.eval_seed or report["episodes"] != config.eval_episodes:
+            raise SystemExit(f"learning.py: error: {args.expert_report} is not of the evaluation drops")
+        expert_rate = report["policies"]["expert"]["success_rate"]
     finals = [r["success_rate"][-1] for r in data.values()]
     for run, r in data.items():
         reach = first_reaching(r["timesteps"], r["success_rate"], 0.9)
@@ -120,7 +115,8 @@ def main(argv: list[str] | None = None) -> None:
     if expert_rate is not None:
         print(f"expert on the same {config.eval_episodes} drops: {expert_rate:.2f}")
     if args.json:
-        payload = {"runs": data, "expert_success_rate": expert_rate, "eval_drops": eval_seeds(config)[:1]}
+        drops = {"first_seed": config.eval_seed, "count": config.eval_episodes}
+        payload = {"runs": data, "expert_success_rate": expert_rate, "eval_drops": drops}
         args.json.write_text(json.dumps(payload, indent=1) + "\n")
     if args.plot:
         plot(data, args.plot, expert_rate)
