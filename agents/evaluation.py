@@ -27,6 +27,13 @@ class Trajectory:
     q: list[list[float]] = field(default_factory=list)  # [θL1, θL2, θL3, θR1, θR2] (rad)
     q_dot: list[list[float]] = field(default_factory=list)  # rad/s
 
+    def add_state(self, env: Any) -> None:
+        """Append the time and posture of an unwrapped TwinBodyEnv."""
+        q, q_dot = env.get_posture()
+        self.t.append(float(env.data.time))
+        self.q.append(q.tolist())
+        self.q_dot.append(q_dot.tolist())
+
 
 @dataclass
 class EpisodeRecord:
@@ -63,20 +70,14 @@ def run_episode(
         times.append(time.perf_counter() - start)
         episode_start = False
         if trajectory is not None:
-            q, q_dot = base.get_posture()
-            trajectory.t.append(float(base.data.time))
-            trajectory.q.append(q.tolist())
-            trajectory.q_dot.append(q_dot.tolist())
+            trajectory.add_state(base)
             tau = np.clip(np.asarray(action, dtype=float).reshape(2), -1, 1) * base.params.tau_max
             trajectory.tau.append(tau.tolist())
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             break
     if trajectory is not None:
-        q, q_dot = base.get_posture()
-        trajectory.t.append(float(base.data.time))
-        trajectory.q.append(q.tolist())
-        trajectory.q_dot.append(q_dot.tolist())
+        trajectory.add_state(base)  # the landing state closes the last control interval
     landed = terminated and "orientation_error_deg" in info
     return EpisodeRecord(
         policy=name,
