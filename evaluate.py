@@ -85,12 +85,11 @@ def make_policy(name: str, env: gym.Env, sac: Any, drops: int = 1) -> Any:
     if name == "random":
         return RandomPolicy(seed=0)
     from agents.expert import ExpertPolicy
-    from twinbody_gym.optimal_control import LandingOCP, Weights
+    from twinbody_gym.optimal_control import JIT_MIN_SOLVES, LandingOCP, Weights
 
     base = env.unwrapped
     weights = Weights.for_case(base.case) if base.case else None
-    # Compiling the NLP (about a minute) makes each solve about 5x faster: worth it from ~20 drops.
-    ocp = LandingOCP(base.params, weights, control_period=base.dt, jit=drops >= 20)
+    ocp = LandingOCP(base.params, weights, control_period=base.dt, jit=drops >= JIT_MIN_SOLVES)
     ocp.compile()  # before the clock runs: the decision times are those of solves, not of the compiler
     return ExpertPolicy.for_env(env, ocp=ocp)
 

@@ -24,6 +24,7 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from tqdm.auto import tqdm
 
 from agents.sac import SACConfig, make_training_env
+from twinbody_gym.optimal_control import JIT_MIN_SOLVES
 
 DEMO_FILE = "demos.npz"
 _FIELDS = ("obs", "next_obs", "action", "reward", "done", "success")
@@ -67,8 +68,7 @@ def collect(config: SACConfig, progress: bool = True, workers: int | None = None
     drop's solve is deterministic, so the result does not depend on how many there are.
     """
     seeds = [config.demo_seed + i for i in range(config.demo_drops)]
-    # Compiling the NLP takes about a minute and makes each solve about 5x faster: worth it from ~20 drops.
-    jit = len(seeds) >= 20
+    jit = len(seeds) >= JIT_MIN_SOLVES
     workers = max(1, min(workers or os.cpu_count() or 1, 8, len(seeds)))
     episodes: list[dict[str, list]] = []
     bar = tqdm(total=len(seeds), desc="expert demos", unit="drop", disable=not progress)
@@ -111,8 +111,9 @@ def load_or_collect(config: SACConfig, run_dir: Path, progress: bool = True) -> 
 
 def _fingerprint(config: SACConfig) -> str:
     """The configuration fields that decide the demonstrations (drops and training reward)."""
-    fields = ("env_id", "env_kwargs", "shaping_weight", "success_bonus", "contact_penalty", "gamma", "demo_drops")
-    fields += ("demo_seed",)
+    fields = (
+        "env_id", "env_kwargs", "shaping_weight", "success_bonus", "contact_penalty", "gamma", "demo_drops", "demo_seed",
+    )  # fmt: skip
     return json.dumps({f: getattr(config, f) for f in fields}, sort_keys=True)
 
 

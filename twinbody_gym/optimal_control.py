@@ -92,6 +92,11 @@ class Weights:
         return cls(K=(1 / K_LEVELS[case][0], 1 / K_LEVELS[case][1]))
 
 
+#: From how many solves in one process ``jit=True`` pays: compiling takes about a minute, then each
+#: solve is about 5x faster.
+JIT_MIN_SOLVES = 20
+
+
 @dataclass
 class Solution:
     """A solved drop.
