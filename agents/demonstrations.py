@@ -10,19 +10,17 @@ saved in the run folder (``demos.npz``) so that a resumed run does not solve the
 
 from __future__ import annotations
 
+import functools
 import json
-import multiprocessing
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
-from tqdm.auto import tqdm
 
+from agents.parallel import default_workers, map_chunks, process_expert
 from agents.sac import SACConfig, make_training_env
 from twinbody_gym.optimal_control import JIT_MIN_SOLVES
 
@@ -30,20 +28,10 @@ DEMO_FILE = "demos.npz"
 _FIELDS = ("obs", "next_obs", "action", "reward", "done", "success")
 
 
-_EXPERTS: dict = {}
-
-
-def _expert_episodes(config: SACConfig, seeds: list[int], jit: bool) -> list[dict[str, list]]:
+def _expert_episodes(config: SACConfig, jit: bool, seeds: list[int]) -> list[dict[str, list]]:
     """The expert on the given drops of the training env; one dict of per-step lists per drop."""
-    from agents.expert import ExpertPolicy
-    from twinbody_gym.optimal_control import LandingOCP
-
     env = make_training_env(config)
-    base = env.unwrapped
-    key = (_fingerprint(config), jit)
-    if key not in _EXPERTS:  # one per process: compiling the NLP takes about a minute
-        _EXPERTS[key] = ExpertPolicy.for_env(env, ocp=LandingOCP(base.params, control_period=base.dt, jit=jit))
-    expert = _EXPERTS[key]
+    expert = process_expert(env, jit)
     episodes = []
     for seed in seeds:
         data: dict[str, list] = {k: [] for k in _FIELDS}
@@ -69,22 +57,8 @@ def collect(config: SACConfig, progress: bool = True, workers: int | None = None
     """
     seeds = [config.demo_seed + i for i in range(config.demo_drops)]
     jit = len(seeds) >= JIT_MIN_SOLVES
-    workers = max(1, min(workers or os.cpu_count() or 1, 8, len(seeds)))
-    episodes: list[dict[str, list]] = []
-    bar = tqdm(total=len(seeds), desc="expert demos", unit="drop", disable=not progress)
-    if workers == 1:
-        for seed in seeds:
-            episodes += _expert_episodes(config, [seed], jit)
-            bar.update()
-    else:
-        chunks = [seeds[i : i + 5] for i in range(0, len(seeds), 5)]
-        context = multiprocessing.get_context("spawn")  # no fork of a process that holds torch threads
-        with ProcessPoolExecutor(workers, mp_context=context) as pool:
-            futures = [pool.submit(_expert_episodes, config, chunk, jit) for chunk in chunks]
-            for future, chunk in zip(futures, chunks):
-                episodes += future.result()
-                bar.update(len(chunk))
-    bar.close()
+    work = functools.partial(_expert_episodes, config, jit)
+    episodes = map_chunks(work, seeds, workers or default_workers(len(seeds)), desc="expert demos", progress=progress)
     return {
         k: np.asarray([v for e in episodes for v in e[k]], dtype=np.float32 if k == "action" else None) for k in _FIELDS
     }

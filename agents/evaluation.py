@@ -57,10 +57,18 @@ class EpisodeRecord:
 
 
 def run_episode(
-    env: gym.Env, policy: Any, seed: int, name: str = "policy", trajectory: Trajectory | None = None
+    env: gym.Env,
+    policy: Any,
+    seed: int,
+    name: str = "policy",
+    trajectory: Trajectory | None = None,
+    options: dict[str, Any] | None = None,
 ) -> EpisodeRecord:
-    """One drop (``env.reset(seed=seed)``) with ``policy.predict``; fills ``trajectory`` if given."""
-    obs, info = env.reset(seed=seed)
+    """One drop (``env.reset(seed=seed, options=options)``) with ``policy.predict``.
+
+    Fills ``trajectory`` if given; ``options`` replays a given drop (see the env's reset options).
+    """
+    obs, info = env.reset(seed=seed, options=options)
     base = env.unwrapped
     times: list[float] = []
     episode_start = True

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import twinbody_gym
-from twinbody_gym.cases import TABLE_I
+from twinbody_gym.cases import TABLE_I, resolve_target, tilted_drop
 from twinbody_gym.envs import TwinBodyEnv
 from twinbody_gym.success import MAX_ORIENTATION_ERROR_DEG, MAX_RATE, landing_success
 
@@ -84,6 +84,33 @@ def test_random_drops_cover_the_distribution():
     assert 0.5 <= min(heights) and max(heights) <= 1.8 and np.std(heights) > 0.3
     assert abs(np.mean(tilts)) < 0.1 and 0.5 < np.std(tilts) * math.sqrt(3) < 1.1
     assert min(hinge) >= math.radians(-10) and max(hinge) <= math.radians(190)
+
+
+@pytest.mark.parametrize("target", ["back", "case2"])
+def test_tilted_drops_start_exactly_tilt_away_from_the_target(target):
+    env = TwinBodyEnv()
+    rng = np.random.default_rng(0)
+    goal = resolve_target(target)
+    for tilt in (0.0, 0.3, math.pi / 2, 2.5, math.pi):
+        drop = tilted_drop(rng, env.params, tilt, 1.1, goal)
+        obs, _ = env.reset(options={"posture": drop.posture, "height": drop.height, "target": target})
+        assert goal.orientation_error(obs[0:9].reshape(3, 3)) == pytest.approx(tilt, abs=1e-9)
+        assert env.drop.height == 1.1 and env.drop.at_rest
+    # Random tilt direction, yaw and hinge angles; the same generator state gives the same drop.
+    a, b = (tilted_drop(np.random.default_rng(7), env.params, 1.0, 1.0) for _ in range(2))
+    np.testing.assert_array_equal(a.posture, b.posture)
+    c = tilted_drop(np.random.default_rng(8), env.params, 1.0, 1.0)
+    assert not np.allclose(a.posture, c.posture)
+
+
+@pytest.mark.parametrize(
+    "tilt, height, message",
+    [(-0.1, 1.0, "tilt .* got -0.1"), (3.2, 1.0, "tilt .* got 3.2"), (math.nan, 1.0, "tilt .* got nan"),
+     (1.0, 0.0, "height .* got 0.0"), (1.0, math.inf, "height .* got inf")],
+)  # fmt: skip
+def test_tilted_drop_rejects_bad_values(tilt, height, message):
+    with pytest.raises(ValueError, match=message):
+        tilted_drop(np.random.default_rng(0), TwinBodyEnv().params, tilt, height)
 
 
 @pytest.mark.parametrize("case", [1, 2])

@@ -98,3 +98,33 @@ def random_drop(
     theta_L = posture.matrix_to_euler123(posture.quat_to_matrix(quat))
     theta_R = [rng.uniform(*params.theta_R1_range), rng.uniform(*params.theta_R2_range)]
     return Drop(height=float(height), posture=np.r_[theta_L, theta_R], target=target or face_target("back"))
+
+
+def tilted_drop(
+    rng: np.random.Generator,
+    params: TwinBodyParams,
+    tilt: float,
+    height: float,
+    target: Target | None = None,
+) -> Drop:
+    """A drop released at rest at ``height`` (m) with the L-body ``tilt`` (rad) away from ``target``.
+
+    The drops of a reachability map: the initial orientation error is exactly ``tilt``, everything
+    else is drawn as in :func:`random_drop`. For a face target the L-body is the target orientation
+    tipped about a horizontal axis of random direction, then turned by a random yaw; for an
+    orientation target it is the target turned about a random axis.
+    """
+    if not (np.isfinite(tilt) and 0 <= tilt <= np.pi):
+        raise ValueError(f"tilt must be in [0, π] rad, got {tilt!r}")
+    if not (np.isfinite(height) and height > 0):
+        raise ValueError(f"height must be a finite number > 0 (m), got {height!r}")
+    target = target or face_target("back")
+    if target.yaw_free:
+        azimuth, yaw = rng.uniform(0, 2 * np.pi, size=2)
+        axis = np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
+        R_L = posture.rot_z(yaw) @ posture.rotation_from_vector(tilt * axis) @ target.R
+    else:
+        axis = rng.normal(size=3)
+        R_L = posture.rotation_from_vector(tilt * axis / np.linalg.norm(axis)) @ target.R
+    theta_R = [rng.uniform(*params.theta_R1_range), rng.uniform(*params.theta_R2_range)]
+    return Drop(height=float(height), posture=np.r_[posture.matrix_to_euler123(R_L), theta_R], target=target)

@@ -1,0 +1,33 @@
+"""agents.parallel: results in the order of the items, whatever the number of processes."""
+
+from __future__ import annotations
+
+import functools
+
+import pytest
+
+from agents.parallel import default_workers, map_chunks
+
+
+def _scaled(factor: int, items: list[int]) -> list[int]:
+    if any(i < 0 for i in items):
+        raise ValueError(f"negative item in {items}")
+    return [factor * i for i in items]
+
+
+def test_map_chunks_keeps_the_order_in_one_and_two_processes() -> None:
+    items = list(range(13))
+    work = functools.partial(_scaled, 3)
+    expected = [3 * i for i in items]
+    assert map_chunks(work, items, workers=1, chunk=4, progress=False) == expected
+    assert map_chunks(work, items, workers=2, chunk=4, progress=False) == expected
+
+
+def test_map_chunks_raises_the_workers_error() -> None:
+    with pytest.raises(ValueError, match="negative item"):
+        map_chunks(functools.partial(_scaled, 1), [1, 2, -1], workers=2, chunk=1, progress=False)
+
+
+def test_default_workers_never_exceeds_the_items() -> None:
+    assert default_workers(1) == 1
+    assert 1 <= default_workers(100) <= 8
