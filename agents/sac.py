@@ -55,8 +55,9 @@ class SACConfig:
     shaping_weight: float = 10.0
     success_bonus: float = 20.0
     contact_penalty: float = 10.0
-    # Expert landings put in the replay buffer before learning starts (agents/demonstrations.py).
-    demo_drops: int = 100
+    # Expert landings put in the replay buffer before learning starts (agents/demonstrations.py);
+    # 300 drops rather than 100: the README (training, results) says what each reached.
+    demo_drops: int = 300
     demo_seed: int = 2_000_000
     # Share of every batch drawn from the demonstrations (RLPD's symmetric sampling); 0: they are
     # ordinary replay-buffer entries that the online data outnumbers.

@@ -50,6 +50,12 @@ def test_ids_are_registered_for_a_fresh_interpreter():
     assert gym.make("TwinBody-Case2-v0").unwrapped.case == 2
 
 
+def test_installed_version_is_the_package_version():
+    from importlib.metadata import version
+
+    assert version("twinbody-gym") == twinbody_gym.__version__  # pyproject reads it from __init__
+
+
 def test_spaces():
     env = gym.make("TwinBody-v0")
     assert env.action_space == gym.spaces.Box(-1, 1, (2,), np.float32)
@@ -95,6 +101,7 @@ def test_tilted_drops_start_exactly_tilt_away_from_the_target(target):
         drop = tilted_drop(rng, env.params, tilt, 1.1, goal)
         obs, _ = env.reset(options={"posture": drop.posture, "height": drop.height, "target": target})
         assert goal.orientation_error(obs[0:9].reshape(3, 3)) == pytest.approx(tilt, abs=1e-9)
+        assert env.observation_space.contains(obs)  # R_L entries of exactly ±1 stay inside the Box
         assert env.drop.height == 1.1 and env.drop.at_rest
     # Random tilt direction, yaw and hinge angles; the same generator state gives the same drop.
     a, b = (tilted_drop(np.random.default_rng(7), env.params, 1.0, 1.0) for _ in range(2))

@@ -179,6 +179,12 @@ def test_shipped_policy_loads_and_acts() -> None:
     assert model.observation_space == env.observation_space
 
 
+def test_shipped_policy_was_trained_with_the_default_configuration() -> None:
+    """One source of truth: changing a default without retraining the shipped policy fails here."""
+    shipped = SACConfig.read(PRETRAINED_MODEL.with_suffix(".config.json"))
+    assert shipped == SACConfig()
+
+
 def test_wilson_interval() -> None:
     lo, hi = wilson_interval(5, 10)
     assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)

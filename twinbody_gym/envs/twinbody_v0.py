@@ -413,7 +413,7 @@ class TwinBodyEnv(gym.Env):
     def _get_obs(self) -> NDArray[np.float64]:
         d, obs = self.data, self._obs
         R_L, R_R = d.xmat[self._body_L], d.xmat[self._body_R]
-        obs[0:9] = R_L
+        obs[0:9] = np.clip(R_L, -1.0, 1.0)  # round-off can put an entry of ±1 an ulp outside the Box
         obs[9:12] = d.qvel[3:6]  # the free joint's angular velocity is in the body frame
         obs[12:15] = R_R.reshape(3, 3).T @ d.cvel[self._body_R, 0:3]  # cvel's rotation part is in the world frame
         obs[15:17] = d.qpos[7:9]
