@@ -34,16 +34,16 @@ from agents.parallel import default_workers, map_chunks, process_expert
 from agents.sac import PRETRAINED_MODEL
 from twinbody_gym.cases import RANDOM_HEIGHT_RANGE, tilted_drop
 from twinbody_gym.optimal_control import JIT_MIN_SOLVES
+from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.plotting import pyplot
 
 ENV_ID = "TwinBody-v0"
 
 
 def grid_drops(
-    tilts_deg: list[float], heights: list[float], per_cell: int, seed: int, physics: dict[str, Any]
+    tilts_deg: list[float], heights: list[float], per_cell: int, seed: int, params: TwinBodyParams
 ) -> list[dict[str, Any]]:
     """The drops of the map; a cell's drops depend on its tilt, height and the seed only."""
-    params = gym.make(ENV_ID, **physics).unwrapped.params
     drops = []
     for tilt in tilts_deg:
         for height in heights:
@@ -78,13 +78,13 @@ def run_map(args: argparse.Namespace) -> dict[str, Any]:
     physics = {} if args.tau_max is None else {"tau_max": args.tau_max}
     tilts = [float(t) for t in np.arange(0.0, 180.0 + 1e-9, args.tilt_step)]
     heights = [float(h) for h in np.round(np.linspace(*RANDOM_HEIGHT_RANGE, args.heights), 4)]
-    drops = grid_drops(tilts, heights, args.drops, args.seed, physics)
+    env = gym.make(ENV_ID, **physics)
+    drops = grid_drops(tilts, heights, args.drops, args.seed, env.unwrapped.params)
     sac = None
     if not args.no_sac:
         from stable_baselines3 import SAC
 
         sac = SAC.load(args.model, device="cpu")
-        env = gym.make(ENV_ID, **physics)
         for drop in tqdm(drops, desc="     sac", unit="drop", disable=args.no_progress):
             drop["sac"] = _landing(run_episode(env, sac, seed=0, name="sac", options=_options(drop)))
     work = functools.partial(_expert_on, physics, len(drops) >= JIT_MIN_SOLVES)
@@ -95,7 +95,7 @@ def run_map(args: argparse.Namespace) -> dict[str, Any]:
         drop["expert"] = result
     return {
         "env": ENV_ID,
-        "tau_max": gym.make(ENV_ID, **physics).unwrapped.params.tau_max,
+        "tau_max": env.unwrapped.params.tau_max,
         "tilts_deg": tilts,
         "heights": heights,
         "drops_per_cell": args.drops,
@@ -130,19 +130,17 @@ def plot_map(data: dict[str, Any], path: Path) -> None:
     mesh = ax.pcolormesh(x_edges, y_edges, expert * 100, cmap="Blues", vmin=0, vmax=100, shading="flat")
     fig.colorbar(mesh, ax=ax, label="expert lands (% of the cell's drops)")
     offsets = (np.arange(n) - (n - 1) / 2) * dx / (n + 1)
-    for marker, label, keep in (
-        ("o", "a drop SAC lands", lambda d: "sac" in d and d["sac"]["success"]),
-        ("x", "expert's plan infeasible (Ψ unmet)", lambda d: d["expert"]["plan"] != "optimal"),
-    ):
-        pts = [
-            (d["tilt_deg"] + offsets[d["k"]], d["height"] - (0.2 if marker == "o" else -0.2) * dy)
-            for d in data["drops"]
-            if keep(d)
-        ]
+    # SAC's landings in the lower part of a cell, the infeasible plans in the upper part.
+    for label, keep, row, style in (
+        ("a drop SAC lands", lambda d: "sac" in d and d["sac"]["success"], -0.2,
+         {"marker": "o", "color": "tab:orange", "edgecolors": "k", "s": 36}),
+        ("expert's plan infeasible (Ψ unmet)", lambda d: d["expert"]["plan"] != "optimal", 0.2,
+         {"marker": "x", "color": "0.35", "s": 22}),
+    ):  # fmt: skip
+        pts = [(d["tilt_deg"] + offsets[d["k"]], d["height"] + row * dy) for d in data["drops"] if keep(d)]
         if pts:
             xs, ys = zip(*pts)
-            style = {"color": "tab:orange", "edgecolors": "k", "s": 36} if marker == "o" else {"color": "0.35", "s": 22}
-            ax.scatter(xs, ys, marker=marker, label=label, zorder=3, linewidths=0.8, **style)
+            ax.scatter(xs, ys, label=label, zorder=3, linewidths=0.8, **style)
     ax.set_xlabel("initial tilt from the battery face down (deg)")
     ax.set_ylabel("release height of the centre of mass (m)")
     ax.set_xticks(tilts)

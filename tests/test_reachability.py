@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.targets import face_target
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -19,8 +20,8 @@ _spec.loader.exec_module(reachability)
 
 
 def test_grid_drops_have_the_cell_tilt_and_do_not_depend_on_the_rest_of_the_grid() -> None:
-    small = reachability.grid_drops([40.0], [1.2], 3, seed=0, physics={})
-    large = reachability.grid_drops([0.0, 40.0, 80.0], [0.5, 1.2], 3, seed=0, physics={})
+    small = reachability.grid_drops([40.0], [1.2], 3, seed=0, params=TwinBodyParams())
+    large = reachability.grid_drops([0.0, 40.0, 80.0], [0.5, 1.2], 3, seed=0, params=TwinBodyParams())
     same_cell = [d for d in large if d["tilt_deg"] == 40.0 and d["height"] == 1.2]
     assert [d["posture"] for d in same_cell] == [d["posture"] for d in small]
     from twinbody_gym.posture import euler123_to_matrix
@@ -30,7 +31,7 @@ def test_grid_drops_have_the_cell_tilt_and_do_not_depend_on_the_rest_of_the_grid
         tilt = back.orientation_error(euler123_to_matrix(d["posture"][:3]))
         assert math.degrees(tilt) == pytest.approx(d["tilt_deg"], abs=1e-6)
     assert len({tuple(d["posture"]) for d in large}) == len(large)  # no two drops alike
-    other = reachability.grid_drops([40.0], [1.2], 3, seed=1, physics={})
+    other = reachability.grid_drops([40.0], [1.2], 3, seed=1, params=TwinBodyParams())
     assert other[0]["posture"] != small[0]["posture"]
 
 
