@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 TORCH ?= torch==2.13.0
 export MUJOCO_GL ?= egl
 
-.PHONY: setup train evaluate demo test bench clean
+.PHONY: setup train evaluate demo test wheel-check library bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -34,6 +34,15 @@ demo: setup
 test: setup
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q
+	PY=$(PY) bash .ci/check_wheel.sh
+
+# The wheel as users get it, installed into a fresh virtual environment (also part of `make test`).
+wheel-check: setup
+	PY=$(PY) bash .ci/check_wheel.sh
+
+# Build (or extend, or resume) the plan library shipped with the package: all cores.
+library: setup
+	$(PY) -m twinbody_gym.library build --drops 3000
 
 bench: setup
 	$(PY) bench/env_speed.py

@@ -84,14 +84,14 @@ def make_policy(name: str, env: gym.Env, sac: Any, drops: int = 1) -> Any:
         return ZeroTorquePolicy()
     if name == "random":
         return RandomPolicy(seed=0)
-    from agents.expert import ExpertPolicy
-    from twinbody_gym.optimal_control import JIT_MIN_SOLVES, LandingOCP, Weights
+    from twinbody_gym.expert import ExpertPolicy
+    from twinbody_gym.optimal_control import JIT_MIN_SOLVES, Weights
 
     base = env.unwrapped
     weights = Weights.for_case(base.case) if base.case else None
-    ocp = LandingOCP(base.params, weights, control_period=base.dt, jit=drops >= JIT_MIN_SOLVES)
-    ocp.compile()  # before the clock runs: the decision times are those of solves, not of the compiler
-    return ExpertPolicy.for_env(env, ocp=ocp)
+    expert = ExpertPolicy.for_env(env, weights=weights, jit=drops >= JIT_MIN_SOLVES)
+    expert.ocp.compile()  # before the clock runs: the decision times are those of solves, not of the compiler
+    return expert
 
 
 def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:

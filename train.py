@@ -60,11 +60,17 @@ class LandingEval(EvalCallback):
 
     Beside SB3's ``evaluations.npz`` it writes ``landing.npz``: per evaluation ``timesteps``,
     ``wall_time`` (s of training, summed over resumed sessions), and per drop ``success``,
-    ``energy`` (N²·m²·s) and ``orientation_error_deg``; also logged to TensorBoard.
+    ``energy`` (N²·m²·s) and ``orientation_error_deg``; also logged to TensorBoard. Every evaluation
+    flies the same drops in the same order (``drops.rewind()``), and ``best_model.zip`` is the model
+    of the highest success rate (the report's measure; ties go to the earlier), not of the highest
+    mean reward.
     """
 
-    def __init__(self, *args, wall_offset: float = 0.0, **kwargs) -> None:
+    def __init__(self, *args, drops: FixedDrops, best_path: Path, wall_offset: float = 0.0, **kwargs) -> None:
         super().__init__(*args, **kwargs)
+        self.drops = drops
+        self.best_path = best_path
+        self.best_success = -1.0
         self.wall_offset = wall_offset
         self.history: dict[str, list] = {k: [] for k in LANDING_KEYS}
         self._drops: dict[str, list] = {"energy": [], "orientation_error_deg": []}
@@ -83,7 +89,12 @@ class LandingEval(EvalCallback):
     def _on_step(self) -> bool:
         if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
             self._drops = {"energy": [], "orientation_error_deg": []}
+            self.drops.rewind()
             result = super()._on_step()
+            success = float(np.mean(self._is_success_buffer))
+            if success > self.best_success:
+                self.best_success = success
+                self.model.save(self.best_path)
             h = self.history
             h["timesteps"].append(self.num_timesteps)
             h["wall_time"].append(self.wall_offset + time.time() - self._started)
@@ -117,6 +128,7 @@ class LandingEval(EvalCallback):
                 self.history = {k: [list(v) if np.ndim(v) else v.item() for v in old[k]] for k in LANDING_KEYS}
             if self.history["wall_time"]:
                 self.wall_offset = self.history["wall_time"][-1]
+                self.best_success = max(float(np.mean(s)) for s in self.history["success"])
 
 
 LANDING_KEYS = ("timesteps", "wall_time", "success", "energy", "orientation_error_deg")
@@ -187,9 +199,8 @@ def build_config(args: argparse.Namespace) -> SACConfig:
     return SACConfig.from_dict({**SACConfig.load(args.resume).to_dict(), **overrides})
 
 
-def make_eval_env(config: SACConfig) -> gym.Env:
-    env = gym.make(config.env_id, **config.env_kwargs)
-    return Monitor(FixedDrops(env, eval_seeds(config)))
+def make_eval_env(config: SACConfig) -> FixedDrops:
+    return FixedDrops(gym.make(config.env_id, **config.env_kwargs), eval_seeds(config))
 
 
 def train(config: SACConfig, run_dir: Path, resume: bool, progress: bool = True) -> int:
@@ -252,12 +263,14 @@ def train(config: SACConfig, run_dir: Path, resume: bool, progress: bool = True)
         name_prefix=CHECKPOINT_PREFIX,
         save_replay_buffer=True,
     )
+    drops = make_eval_env(config)
     evaluation = LandingEval(
-        make_eval_env(config),
+        Monitor(drops),
+        drops=drops,
+        best_path=run_dir / "eval" / "best_model.zip",
         n_eval_episodes=config.eval_episodes,
         eval_freq=max(1, config.eval_freq // per_env),
         log_path=str(run_dir / "eval"),
-        best_model_save_path=str(run_dir / "eval"),
         deterministic=True,
         verbose=0,
         wall_offset=demo_seconds,
@@ -301,8 +314,8 @@ def train(config: SACConfig, run_dir: Path, resume: bool, progress: bool = True)
 
 
 def final_evaluation(model: SAC, config: SACConfig) -> dict:
-    """The final model on the evaluation drops, with the env's default reward (success does not depend on it)."""
-    env = gym.make(config.env_id)
+    """The final model on the evaluation drops, in the run's own env."""
+    env = gym.make(config.env_id, **config.env_kwargs)
     return summarize(run_policy(env, model, eval_seeds(config), name="sac", progress=False))
 
 

@@ -1,14 +1,14 @@
-"""Policies that act in the twinbody_gym environments, all with the same ``predict`` call.
+"""The repository's RL workspace: policies beside the expert, training and evaluation.
 
-* :class:`~agents.expert.ExpertPolicy`: the optimal-control expert (TPBVP + TVLQR);
 * :class:`~agents.baselines.ZeroTorquePolicy`, :class:`~agents.baselines.RandomPolicy`: simple baselines;
 * SAC (stable-baselines3): its configuration in :mod:`agents.sac`, trained by ``train.py``, the shipped
   model at :data:`agents.sac.PRETRAINED_MODEL`;
+* the optimal-control expert they are measured against ships with the package itself:
+  :class:`twinbody_gym.expert.ExpertPolicy`.
 
 :mod:`agents.evaluation` runs any of them on fixed drops and summarises the landings (``evaluate.py``).
 """
 
 from agents.baselines import RandomPolicy, ZeroTorquePolicy
-from agents.expert import ExpertPolicy
 
-__all__ = ["ExpertPolicy", "RandomPolicy", "ZeroTorquePolicy"]
+__all__ = ["RandomPolicy", "ZeroTorquePolicy"]

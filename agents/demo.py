@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.expert import ExpertPolicy
+from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.optimal_control import Weights
 from twinbody_gym.plotting import pyplot
 

@@ -2,7 +2,7 @@
 
 Random shape changes almost never turn the falling device onto its face, so SAC alone meets few
 successful landings to learn from. ``train.py`` first runs the expert
-(:class:`~agents.expert.ExpertPolicy`) on ``demo_drops`` drops of the training env (seeds
+(:class:`~twinbody_gym.expert.ExpertPolicy`) on ``demo_drops`` drops of the training env (seeds
 ``demo_seed + i``, disjoint from training and evaluation drops) and adds every transition,
 with the training reward, to the replay buffer before SAC's first update. The transitions are
 saved in the run folder (``demos.npz``) so that a resumed run does not solve them again.
@@ -20,9 +20,9 @@ import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
-from agents.parallel import default_workers, map_chunks, process_expert
 from agents.sac import SACConfig, make_training_env
 from twinbody_gym.optimal_control import JIT_MIN_SOLVES
+from twinbody_gym.parallel import default_workers, map_chunks, process_expert
 
 DEMO_FILE = "demos.npz"
 _FIELDS = ("obs", "next_obs", "action", "reward", "done", "success")

@@ -18,8 +18,12 @@ import gymnasium as gym
 import numpy as np
 
 import twinbody_gym  # registers the env ids
+from twinbody_gym.envs.twinbody_v0 import Obs
 
 CONFIG_FILE = "config.json"
+#: The env keywords a run may set: reward weights, which leave the physics, the drops and the
+#: success criterion as they are (so success rates stay comparable with the expert's).
+REWARD_KWARGS = ("energy_weight", "orientation_weight", "velocity_weight")
 #: The SAC policy shipped with the package (trained by ``python train.py``; see the README).
 PRETRAINED_MODEL = Path(__file__).parent / "pretrained" / "sac_TwinBody-v0.zip"
 
@@ -92,6 +96,12 @@ class SACConfig:
             raise ValueError("demo_fraction > 0 and n_steps > 1 cannot be combined (SB3 has one buffer class per run)")
         if not 0 < self.gamma <= 1:
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma!r}")
+        unknown = sorted(set(self.env_kwargs) - set(REWARD_KWARGS))
+        if unknown:
+            raise ValueError(
+                f"env_kwargs may set the reward's weights only ({', '.join(REWARD_KWARGS)}), got {unknown}: "
+                "physics or drops changed there would train and evaluate on different problems"
+            )
         if self.env_id not in twinbody_gym.ENV_IDS:
             raise ValueError(f"unknown env id {self.env_id!r}; train.py knows {', '.join(twinbody_gym.ENV_IDS)}")
 
@@ -167,7 +177,7 @@ class TrainingReward(gym.Wrapper):
         self._error = 0.0
 
     def _orientation_error(self, obs: np.ndarray) -> float:
-        return float(self.env.unwrapped.target.orientation_error(obs[0:9].reshape(3, 3)))
+        return float(self.env.unwrapped.target.orientation_error(obs[Obs.R_L].reshape(3, 3)))
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -182,8 +192,7 @@ class TrainingReward(gym.Wrapper):
         if terminated:
             if info.get("is_success"):
                 reward += self.success_bonus
-            target = self.env.unwrapped.target
-            if target.yaw_free and not (info["contact_body"] == "L" and target.face in info["contact_faces"]):
+            if info["first_contact_on_face"] is False:
                 reward -= self.contact_penalty
         return obs, reward, terminated, truncated, info
 
@@ -202,6 +211,11 @@ class FixedDrops(gym.Wrapper):
         if not seeds:
             raise ValueError("FixedDrops needs at least one seed")
         self.seeds = list(seeds)
+        self._next = 0
+
+    def rewind(self) -> None:
+        """Start again from the first drop (before each evaluation: SB3's ``evaluate_policy`` resets
+        ``n + 1`` times for ``n`` episodes, which would shift every later evaluation by one drop)."""
         self._next = 0
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

@@ -1,16 +1,23 @@
-"""The expert on random drops of TwinBody-v0: how many it solves, how many it lands, how fast.
+"""The expert on random drops of TwinBody-v0, one configuration against another, on the same drops.
 
-For each seed the env draws a drop (``env.reset(seed=seed)``); the expert policy reads it off the
-first observation, solves the optimal-control problem and tracks the solution in MuJoCo. A drop
-counts as *solved* when the terminal constraints are met in the analytic model, as *landed* when the
-env's success criterion holds at touchdown. Drops the solver finds infeasible are listed with
-their height, the tilt the target needs and the residual.
+Arms (each an :class:`~twinbody_gym.expert.ExpertPolicy` configuration):
 
-    python bench/expert_solve.py [--drops 100] [--tau-max T] [--no-jit] [--json bench/results/expert_solve.json]
+* ``psi``: the paper's Ψ = 0 as the terminal set of every drop, no library (the problem 0.3.0
+  solved; the cascade and the hold after the horizon are today's);
+* ``criterion``: the success criterion with margins as the terminal set, no library;
+* ``library``: the criterion, warm-started from the default plan library (the default expert).
 
-Runs on one core (CasADi and IPOPT are single-threaded); by default the dynamics are compiled to C
-first (``LandingOCP(jit=True)``), which takes about a minute once. Last line:
-``expert_landed_fraction: X``, the landed drops over the solved ones.
+Drop ``i`` is ``env.reset(seed=i)``: drops 0-99 are the bench drops, 0-199 the report's. For each arm
+and drop: the plan made at the first step (status, whether it meets the success criterion in the
+analytic model, the stage that produced it, IPOPT iterations, wall time of that first decision)
+and the landing in MuJoCo (success, first contact).
+
+    python bench/expert_solve.py [--drops 200] [--arms psi,criterion,library] [--workers 2] [--json PATH]
+
+One solve per core (CasADi and IPOPT are single-threaded); each process compiles the dynamics to
+C once, before its timed solves. Last lines: ``expert_plan_time_ratio`` (median plan time of the
+library arm over the psi arm's, same run) and ``expert_landed_fraction`` (landed in MuJoCo among
+the library arm's plans that meet the criterion in the model, bench drops).
 """
 
 from __future__ import annotations
@@ -18,89 +25,150 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from tqdm import tqdm
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root (agents/ is not installed)
 
 import twinbody_gym  # noqa: F401  (registers the envs)
-from agents import ExpertPolicy
 from twinbody_gym.cases import case_drop
-from twinbody_gym.optimal_control import LandingOCP
+from twinbody_gym.envs.twinbody_v0 import Obs
+from twinbody_gym.expert import ExpertPolicy
+from twinbody_gym.optimal_control import TerminalSet
+from twinbody_gym.parallel import default_workers, map_chunks
+
+ARMS = {
+    "psi": {"terminal": TerminalSet.exact(), "library": None},
+    "criterion": {"terminal": None, "library": None},
+    "library": {"terminal": None, "library": "default"},
+}
+BENCH_DROPS = 100
+_EXPERTS: dict[str, ExpertPolicy] = {}
 
 
-def run(drops: int, physics: dict, jit: bool) -> list[dict]:
-    env = gym.make("TwinBody-v0", **physics)
-    base = env.unwrapped
-    expert = ExpertPolicy.for_env(env, ocp=LandingOCP(base.params, control_period=base.dt, jit=jit))
-    if jit:  # compile once, outside the timed solves
-        start = time.perf_counter()
-        expert.ocp.solve(case_drop(1))
-        print(f"compiling the dynamics (once per process): {time.perf_counter() - start:.1f} s")
+def _expert(arm: str, env: gym.Env) -> ExpertPolicy:
+    if arm not in _EXPERTS:
+        expert = ExpertPolicy.for_env(env, jit=True, **ARMS[arm])
+        expert.ocp.compile()
+        expert.ocp.solve(case_drop(1))  # the first solve of a process builds the NLPs' derivatives
+        _EXPERTS[arm] = expert
+    return _EXPERTS[arm]
+
+
+def run(items: list[tuple[str, int]]) -> list[dict]:
+    """Fly the drops ``(arm, seed)`` in this process."""
+    env = gym.make("TwinBody-v0")
     records = []
-    for seed in tqdm(range(drops), desc="drops", unit="drop"):
+    for arm, seed in items:
+        expert = _expert(arm, env)
         obs, _ = env.reset(seed=seed)
-        tilt = math.degrees(env.unwrapped.target.orientation_error(obs[0:9].reshape(3, 3)))
+        tilt = math.degrees(env.unwrapped.target.orientation_error(obs[Obs.R_L].reshape(3, 3)))
         start = time.perf_counter()
+        action, _ = expert.predict(obs, episode_start=np.array([True]))
+        plan_time = time.perf_counter() - start
         while True:
-            action, _ = expert.predict(obs)
             obs, _, terminated, truncated, info = env.step(action)
             if terminated or truncated:
                 break
+            action, _ = expert.predict(obs, episode_start=np.array([False]))
         sol = expert.plans[0].solution
         records.append(
             {
+                "arm": arm,
                 "seed": seed,
                 "height": env.unwrapped.drop.height,
                 "initial_error_deg": tilt,
                 "status": sol.status,
-                "solve_time": sol.solve_time,
+                "meets_criterion": sol.meets_criterion,
+                "stage": sol.stage,
+                "plan_time": plan_time,
                 "iterations": sol.iterations,
+                "nlps": len(sol.attempts),
+                "residual": sol.residual,
                 "model_error_deg": sol.orientation_error_deg,
+                "model_clearance_mm": sol.clearance * 1e3,
                 "saturated": bool(np.abs(sol.tau).max() > 0.999 * env.unwrapped.params.tau_max),
                 "landed": bool(info["is_success"]),
                 "orientation_error_deg": info["orientation_error_deg"],
                 "max_rate": info["max_rate"],
                 "contact": f"{info['contact_body']}:{'/'.join(info['contact_faces'])}",
                 "energy": info["torque_energy_total"],
-                "episode_time": time.perf_counter() - start,
             }
         )
     return records
 
 
+def summarize(records: list[dict], arms: list[str]) -> dict[str, dict]:
+    out = {}
+    for arm in arms:
+        rows = [r for r in records if r["arm"] == arm]
+        bench = [r for r in rows if r["seed"] < BENCH_DROPS]
+        times = np.array([r["plan_time"] for r in rows])
+        out[arm] = {
+            "bench_drops": len(bench),
+            "bench_meet_criterion_in_model": sum(r["meets_criterion"] for r in bench),
+            "bench_meet_terminal_set": sum(r["status"] in ("optimal", "feasible") for r in bench),
+            "bench_landed": sum(r["landed"] for r in bench),
+            "drops": len(rows),
+            "landed": sum(r["landed"] for r in rows),
+            "landed_fraction": sum(r["landed"] for r in rows) / max(len(rows), 1),
+            "R_body_first": sum(r["contact"].startswith("R") for r in rows),
+            "plan_time_median_s": float(np.median(times)),
+            "plan_time_p95_s": float(np.percentile(times, 95)),
+            "landed_among_criterion_plans": sum(r["landed"] for r in bench if r["meets_criterion"])
+            / max(sum(r["meets_criterion"] for r in bench), 1),
+        }
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--drops", type=int, default=100)
-    parser.add_argument("--tau-max", type=float, default=None, help="override the env's tau_max (N·m)")
-    parser.add_argument("--json", type=Path, default=None, help="write every drop's record here")
-    parser.add_argument("--no-jit", dest="jit", action="store_false", help="do not compile the dynamics to C")
+    parser.add_argument("--drops", type=int, default=200, help="drops 0..N-1 (the first 100 are the bench drops)")
+    parser.add_argument("--arms", default=",".join(ARMS), help=f"comma-separated, of {sorted(ARMS)}")
+    parser.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    parser.add_argument("--json", type=Path, default=None, help="write every drop's record and the summary here")
     args = parser.parse_args()
-    physics = {} if args.tau_max is None else {"tau_max": args.tau_max}
-    records = run(args.drops, physics, args.jit)
-
-    solved = [r for r in records if r["status"] == "optimal"]
-    landed_solved = [r for r in solved if r["landed"]]
-    landed = [r for r in records if r["landed"]]
-    times = np.array([r["solve_time"] for r in records])
-    print(f"drops: {len(records)}, solved (Ψ met in the model): {len(solved)}, landed in MuJoCo: {len(landed)}")
-    print(f"landed among solved: {len(landed_solved)}/{len(solved)}")
+    arms = args.arms.split(",")
+    unknown = [a for a in arms if a not in ARMS]
+    if unknown or args.drops < 1:
+        parser.error(f"unknown arm(s) {unknown} (known: {sorted(ARMS)}) or --drops < 1 ({args.drops})")
+    items = [(arm, seed) for seed in range(args.drops) for arm in arms]
+    workers = args.workers or default_workers(len(items))
+    started = time.time()
+    # Chunks of one drop per arm, interleaved: every process meets every arm, and each arm's solves
+    # share the cores the same way.
+    records = map_chunks(run, items, workers, chunk=len(arms), desc="expert drops", unit="drop")
+    summary = summarize(records, arms)
     print(
-        f"solve time (s): median {np.median(times):.2f}, 95th percentile {np.percentile(times, 95):.2f}, max {times.max():.2f}"
+        f"{args.drops} drops of TwinBody-v0 (seeds 0-{args.drops - 1}), {workers} processes, {time.time() - started:.0f} s"
     )
-    print("not solved (height m, tilt to the target deg, residual deg, torque saturated):")
+    header = f"{'arm':10s} {'meet crit.':>10s} {'meet set':>9s} {'landed':>7s} | {'landed':>7s} {'R first':>7s} {'median s':>8s} {'p95 s':>6s}"
+    print(f"{'':10s} {'(bench drops 0-' + str(BENCH_DROPS - 1) + ')':>28s} | (all {args.drops} drops)")
+    print(header)
+    for arm, s in summary.items():
+        print(
+            f"{arm:10s} {s['bench_meet_criterion_in_model']:10d} {s['bench_meet_terminal_set']:9d} {s['bench_landed']:7d} | "
+            f"{100 * s['landed_fraction']:6.1f}% {s['R_body_first']:7d} {s['plan_time_median_s']:8.2f} {s['plan_time_p95_s']:6.2f}"
+        )
+    last = arms[-1]
+    print(f"not solved by '{last}' (seed: height m, tilt deg, best residual, NLPs tried, IPOPT iterations, landed):")
     for r in records:
-        if r["status"] != "optimal":
+        if r["arm"] == last and r["status"] not in ("optimal", "feasible"):
             print(
-                f"  seed {r['seed']:3d}: h0 {r['height']:.2f}, tilt {r['initial_error_deg']:5.1f}, "
-                f"residual {r['model_error_deg']:5.1f}, saturated {r['saturated']}"
+                f"  {r['seed']:3d}: h0 {r['height']:.2f}, tilt {r['initial_error_deg']:5.1f}, residual {r['residual']:.3f}, "
+                f"{r['nlps']} NLPs, {r['iterations']} iterations, landed {r['landed']}"
             )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(records, indent=1))
-    print(f"expert_landed_fraction: {len(landed_solved) / max(len(solved), 1):.3f}")
+        args.json.write_text(json.dumps({"summary": summary, "records": records}, indent=1))
+    if "psi" in summary and last != "psi":
+        ratio = summary[last]["plan_time_median_s"] / summary["psi"]["plan_time_median_s"]
+        print(f"expert_plan_time_ratio: {ratio:.3f}")
+    print(f"expert_landed_fraction: {summary[last]['landed_among_criterion_plans']:.3f}")
 
 
 if __name__ == "__main__":

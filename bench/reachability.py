@@ -28,12 +28,14 @@ import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root (agents/ is not installed)
+
 import twinbody_gym  # noqa: F401  (registers the envs)
 from agents.evaluation import run_episode
-from agents.parallel import default_workers, map_chunks, process_expert
 from agents.sac import PRETRAINED_MODEL
 from twinbody_gym.cases import RANDOM_HEIGHT_RANGE, tilted_drop
 from twinbody_gym.optimal_control import JIT_MIN_SOLVES
+from twinbody_gym.parallel import default_workers, map_chunks, process_expert
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.plotting import pyplot
 
@@ -69,7 +71,10 @@ def _expert_on(physics: dict[str, Any], jit: bool, drops: list[dict[str, Any]]) 
     out = []
     for drop in drops:
         result = _landing(run_episode(env, expert, seed=0, name="expert", options=_options(drop)))
-        result["plan"] = expert.plans[0].solution.status  # "optimal": Ψ met in the analytic model
+        plan = expert.plans[0].solution
+        result["plan"] = plan.status  # "optimal" or "feasible": the terminal set met in the analytic model
+        # How hard the search looked: NLPs tried, IPOPT iterations, the best plan's distance to the set.
+        result.update(stage=plan.stage, nlps=len(plan.attempts), iterations=plan.iterations, residual=plan.residual)
         out.append(result)
     return out
 
@@ -113,7 +118,7 @@ def cell_counts(data: dict[str, Any], policy: str, key: str = "success") -> np.n
         if policy in d:
             value = d[policy][key]
             counts[heights.index(d["height"]), tilts.index(d["tilt_deg"])] += (
-                value == "optimal" if key == "plan" else value
+                value in ("optimal", "feasible") if key == "plan" else value
             )
     return counts
 
@@ -134,7 +139,7 @@ def plot_map(data: dict[str, Any], path: Path) -> None:
     for label, keep, row, style in (
         ("a drop SAC lands", lambda d: "sac" in d and d["sac"]["success"], -0.2,
          {"marker": "o", "color": "tab:orange", "edgecolors": "k", "s": 36}),
-        ("expert's plan infeasible (Ψ unmet)", lambda d: d["expert"]["plan"] != "optimal", 0.2,
+        ("expert's plan infeasible (terminal set unmet)", lambda d: d["expert"]["plan"] not in ("optimal", "feasible"), 0.2,
          {"marker": "x", "color": "0.35", "s": 22}),
     ):  # fmt: skip
         pts = [(d["tilt_deg"] + offsets[d["k"]], d["height"] + row * dy) for d in data["drops"] if keep(d)]

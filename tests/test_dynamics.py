@@ -11,6 +11,7 @@ import pytest
 from twinbody_gym import posture
 from twinbody_gym.dynamics import TwinBodyDynamics
 from twinbody_gym.envs import TwinBodyEnv
+from twinbody_gym.envs.twinbody_v0 import Obs
 from twinbody_gym.params import TwinBodyParams
 
 
@@ -43,12 +44,12 @@ def test_analytic_model_agrees_with_mujoco_over_a_full_fall(seed, scale):
     assert not limited, "pick a drop that stays off the hinge limits"
     dyn = TwinBodyDynamics(env.params, rk4_substeps=10)
     xs = dyn.simulate(dyn.state_from_posture(env.drop.posture), taus, dts)
-    R_mj = obs[0:9].reshape(3, 3)
+    R_mj = obs[Obs.R_L].reshape(3, 3)
     # The L-body really turned, so agreement is not trivial.
     assert math.degrees(posture.geodesic_angle(posture.euler123_to_matrix(env.drop.posture[:3]), R_mj)) > 20
     assert math.degrees(posture.geodesic_angle(dyn.orientation(xs[-1]), R_mj)) < 0.1
-    np.testing.assert_allclose(np.degrees(xs[-1][4:6]), np.degrees(obs[15:17]), atol=0.1)
-    np.testing.assert_allclose(xs[-1][6:9], obs[9:12], atol=1e-3)  # ω_L (rad/s)
+    np.testing.assert_allclose(np.degrees(xs[-1][4:6]), np.degrees(obs[Obs.theta_R]), atol=0.1)
+    np.testing.assert_allclose(xs[-1][6:9], obs[Obs.omega_L], atol=1e-3)  # ω_L (rad/s)
     # Both conserve zero angular momentum.
     H = np.array([np.asarray(dyn.angular_momentum(x)).ravel() for x in xs])
     spin = np.abs(np.asarray(dyn.mass_matrix(xs[-1][4:6]))[0:3, 0:3] @ xs[-1][6:9]).max()
@@ -66,8 +67,8 @@ def test_joint_damping_acts_the_same_in_both_models():
     x_damped, x_free = (m.simulate(x0, taus, dts)[-1] for m in (damped, undamped))
     # Damping changes the outcome visibly, and both models agree on the change.
     assert np.degrees(np.abs(x_damped[4:6] - x_free[4:6])).max() > 1.0
-    np.testing.assert_allclose(np.degrees(x_damped[4:6]), np.degrees(obs[15:17]), atol=0.1)
-    assert math.degrees(posture.geodesic_angle(damped.orientation(x_damped), obs[0:9].reshape(3, 3))) < 0.1
+    np.testing.assert_allclose(np.degrees(x_damped[4:6]), np.degrees(obs[Obs.theta_R]), atol=0.1)
+    assert math.degrees(posture.geodesic_angle(damped.orientation(x_damped), obs[Obs.R_L].reshape(3, 3))) < 0.1
 
 
 def test_mass_matrix_is_symmetric_positive_definite_and_matches_the_plates():

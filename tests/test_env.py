@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 
@@ -13,6 +14,7 @@ import pytest
 import twinbody_gym
 from twinbody_gym.cases import TABLE_I, resolve_target, tilted_drop
 from twinbody_gym.envs import TwinBodyEnv
+from twinbody_gym.envs.twinbody_v0 import Obs
 from twinbody_gym.success import MAX_ORIENTATION_ERROR_DEG, MAX_RATE, landing_success
 
 
@@ -61,12 +63,12 @@ def test_spaces():
     assert env.action_space == gym.spaces.Box(-1, 1, (2,), np.float32)
     assert env.observation_space.shape == (32,)
     obs, _ = env.reset(seed=0)
-    R = obs[0:9].reshape(3, 3)
+    R = obs[Obs.R_L].reshape(3, 3)
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
     np.testing.assert_allclose(obs[22:32], [1, 0, 0, 0, 1, 0, 0, 0, 1, 1])  # "back" target, yaw-free
-    assert obs[19] == pytest.approx(env.unwrapped.drop.height)  # CoM height
-    assert obs[20] == 0.0  # released at rest
-    assert 0.2 < obs[21] < 0.65  # time to landing from 0.5-1.8 m
+    assert obs[Obs.com_height] == pytest.approx(env.unwrapped.drop.height)  # CoM height
+    assert obs[Obs.com_speed] == 0.0  # released at rest
+    assert 0.2 < obs[Obs.time_to_landing] < 0.65  # time to landing from 0.5-1.8 m
 
 
 def test_same_seed_same_episode():
@@ -100,7 +102,7 @@ def test_tilted_drops_start_exactly_tilt_away_from_the_target(target):
     for tilt in (0.0, 0.3, math.pi / 2, 2.5, math.pi):
         drop = tilted_drop(rng, env.params, tilt, 1.1, goal)
         obs, _ = env.reset(options={"posture": drop.posture, "height": drop.height, "target": target})
-        assert goal.orientation_error(obs[0:9].reshape(3, 3)) == pytest.approx(tilt, abs=1e-9)
+        assert goal.orientation_error(obs[Obs.R_L].reshape(3, 3)) == pytest.approx(tilt, abs=1e-9)
         assert env.observation_space.contains(obs)  # R_L entries of exactly ±1 stay inside the Box
         assert env.drop.height == 1.1 and env.drop.at_rest
     # Random tilt direction, yaw and hinge angles; the same generator state gives the same drop.
@@ -133,7 +135,7 @@ def test_table_I_postures_load_exactly(case):
     desired = TABLE_I[case]["desired"]
     from twinbody_gym.posture import euler123_to_matrix
 
-    np.testing.assert_allclose(obs[22:31].reshape(3, 3), euler123_to_matrix(desired[:3]), atol=1e-12)
+    np.testing.assert_allclose(obs[Obs.R_target].reshape(3, 3), euler123_to_matrix(desired[:3]), atol=1e-12)
     # Fixed drops: every reset is the same one.
     np.testing.assert_array_equal(env.reset(seed=1)[0], obs)
 
@@ -210,7 +212,7 @@ def test_replaying_a_drop_with_options():
     q = np.radians([10, 20, 30, 40, 50])
     obs, _ = env.reset(seed=3, options={"posture": q, "height": 0.9, "target": "front"})
     np.testing.assert_allclose(env.get_posture()[0], q, atol=1e-12)
-    assert env.drop.height == 0.9 and env.target.name == "front" and obs[31] == 1.0
+    assert env.drop.height == 0.9 and env.target.name == "front" and obs[Obs.yaw_free] == 1.0
     env.reset(seed=3, options={"target": [0.1, 0.2, 0.3]})
     assert not env.target.yaw_free
     env.reset(options={"velocity": [0.5, 0, 0, 1, 0]})
@@ -301,3 +303,88 @@ def test_success_criterion_thresholds():
     assert not landing_success(0.0, MAX_RATE + 1e-9, None)
     assert landing_success(0.0, MAX_RATE + 5.0, None, released_at_rest=False)
     assert not landing_success(0.0, 0.0, False)
+
+
+def test_a_failed_reset_leaves_nothing_to_step():
+    env = TwinBodyEnv()
+    env.reset(seed=0)
+    env.step([0.0, 0.0])
+    with pytest.raises(ValueError, match="too low"):
+        env.reset(options={"height": 0.01})
+    with pytest.raises(RuntimeError, match=r"call reset\(\) before step\(\)"):
+        env.step([0.0, 0.0])
+    obs, _ = env.reset(seed=0)  # a good reset brings it back
+    assert obs[Obs.com_height] == pytest.approx(env.drop.height)
+    env.step([0.0, 0.0])
+
+
+def test_a_height_range_that_cannot_hold_the_device_is_refused():
+    reach = TwinBodyEnv().params.reach
+    with pytest.raises(ValueError, match=r"height_range low end 0\.01 m cannot hold the device"):
+        TwinBodyEnv(height_range=(0.01, 1.0))
+    TwinBodyEnv(height_range=(reach + 1e-3, 1.0)).reset(seed=0)
+
+
+@pytest.mark.parametrize("frequency", [50, 100, 1000])
+def test_the_time_limit_is_in_seconds_whatever_the_control_rate(frequency):
+    # A 50 m drop lasts 3.2 s: truncated after 3 s of flight at any control rate, and never before.
+    env = gym.make("TwinBody-v0", control_frequency=frequency, height_range=(50.0, 50.0))
+    env.reset(seed=0)
+    steps = 0
+    while True:
+        _, _, terminated, truncated, info = env.step([0.0, 0.0])
+        steps += 1
+        if terminated or truncated:
+            break
+    assert truncated and not terminated and info["time"] == pytest.approx(3.0)
+    assert steps == 3 * frequency
+    # From the default heights the landing comes first, also at 1 kHz.
+    env = gym.make("TwinBody-v0", control_frequency=1000)
+    for seed in range(3):
+        env.reset(seed=seed)
+        while True:
+            _, _, terminated, truncated, _ = env.step([0.0, 0.0])
+            if terminated or truncated:
+                break
+        assert terminated and not truncated
+
+
+def test_targets_and_drops_compare_by_value():
+    a, b = resolve_target("back"), resolve_target("back")
+    assert a == b and hash(a) == hash(b) and a != resolve_target("front")
+    env = TwinBodyEnv()
+    env.reset(seed=7)
+    d1 = env.drop
+    env.reset(seed=7)
+    d2 = env.drop
+    assert d1 == d2 and hash(d1) == hash(d2) and len({d1, d2}) == 1
+    env.reset(seed=8)
+    assert env.drop != d1
+
+
+def test_first_contact_on_face_is_in_the_landing_info():
+    env = TwinBodyEnv()
+    env.reset(seed=0, options={"posture": [0.0, 0.0, 0.0, math.pi / 2, 0.0], "height": 1.0})  # back face down
+    while True:
+        _, _, terminated, _, info = env.step([0.0, 0.0])
+        if terminated:
+            break
+    assert info["first_contact_on_face"] is True and info["contact_body"] == "L"
+    case = TwinBodyEnv(case=1)
+    case.reset(seed=0)
+    while True:
+        _, _, terminated, _, info = case.step([0.0, 0.0])
+        if terminated:
+            break
+    assert info["first_contact_on_face"] is None  # an orientation target names no face
+
+
+def test_rgb_array_renders_headless_without_mujoco_gl():
+    code = (
+        "import gymnasium as gym, twinbody_gym; e = gym.make('TwinBody-v0', render_mode='rgb_array', width=64, height=48);"
+        "e.reset(seed=0); f = e.render(); import os; print(f.shape, f.std() > 1, os.environ['MUJOCO_GL'])"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "PYOPENGL_PLATFORM")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["(48,", "64,", "3)", "True", "egl"]

@@ -8,11 +8,12 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents import ExpertPolicy
 from twinbody_gym import posture
 from twinbody_gym.cases import TABLE_I, Drop, case_drop
 from twinbody_gym.dynamics import TwinBodyDynamics
-from twinbody_gym.optimal_control import LandingOCP, Weights, fall_horizon, plot_solution
+from twinbody_gym.envs.twinbody_v0 import Obs
+from twinbody_gym.expert import ExpertPolicy
+from twinbody_gym.optimal_control import STAGES, LandingOCP, Solution, TerminalSet, Weights, fall_horizon, plot_solution
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.targets import face_target
 
@@ -95,7 +96,7 @@ def test_expert_lands_a_random_drop_on_the_battery_face():
             break
     assert expert.plans[0].solution.feasible
     # The R-body was kept clear of the ground: the L-body's battery face touches first.
-    assert info["is_success"] and info["contact_body"] == "L" and info["contact_faces"] == ("back",)
+    assert info["is_success"] and info["contact_body"] == "L" and "back" in info["contact_faces"]
 
 
 def test_demo_renders_the_expert_landing(tmp_path, capsys):
@@ -147,3 +148,121 @@ def test_expert_taking_over_mid_fall_plans_from_the_current_state():
     plan = expert.plans[0].solution
     assert plan.t[0] == pytest.approx(0.1, abs=1e-9) and plan.feasible
     assert info["is_success"] and info["orientation_error_deg"] < 1.0
+
+
+def _bench_drop(seed: int) -> Drop:
+    env = gym.make("TwinBody-v0")
+    env.reset(seed=seed)
+    return env.unwrapped.drop
+
+
+@pytest.fixture(scope="module")
+def criterion_solution():
+    return LandingOCP(library=None).solve(_bench_drop(3))
+
+
+def test_a_face_drop_is_solved_into_the_success_criterion_with_margins(criterion_solution):
+    sol = criterion_solution
+    ts = sol.terminal
+    assert ts == TerminalSet() and ts.kind == "criterion" and sol.status == "optimal"
+    assert sol.orientation_error_deg <= ts.max_error_deg + 1e-4 and sol.max_final_rate <= ts.max_rate + 1e-4
+    assert sol.clearance >= ts.clearance - 1e-7 and sol.meets_criterion and sol.residual < 1e-4
+    # The exact Ψ stays an option: the face exactly down and every rate zero.
+    exact = LandingOCP(terminal=TerminalSet.exact()).solve(_bench_drop(3))
+    assert exact.feasible and exact.orientation_error_deg < 1e-3 and exact.max_final_rate < 1e-4
+    assert exact.energy > sol.energy  # the point Ψ costs more than the criterion's set
+
+
+def test_the_residual_counts_the_clearance(criterion_solution):
+    low = Solution(**{**criterion_solution.__dict__, "clearance": -1e-3})
+    assert low.residual == pytest.approx((TerminalSet().clearance + 1e-3) / 0.05)
+    assert not low.meets_criterion
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_each_stage_of_the_cascade_solves_on_its_own(stage, criterion_solution):
+    drop = _bench_drop(3)
+    library = None
+    if stage == "library":  # a library that knows a neighbour: the drop's mirror image
+        from twinbody_gym.library import LIBRARY_SEED_BASE, PlanLibrary, entry
+
+        ocp = LandingOCP()
+        library = PlanLibrary.empty(PlanLibrary.header_for(ocp, "TwinBody-v0", "back"))
+        library.add([entry(LIBRARY_SEED_BASE, drop, criterion_solution)])
+        mirror = posture.matrix_to_euler123(
+            np.diag([-1.0, 1, 1]) @ posture.euler123_to_matrix(drop.posture[:3]) @ np.diag([-1.0, 1, 1])
+        )
+        drop = Drop(drop.height, np.r_[mirror, drop.posture[3], -drop.posture[4]], target=drop.target)
+    ocp = LandingOCP(library=library, stages=(stage,))
+    sol = ocp.solve(drop, warm_start=criterion_solution if stage == "warm_start" else None)
+    assert sol.feasible and sol.stage == stage and sol.meets_criterion
+    assert {a[0] for a in sol.attempts} == {stage}
+    if stage in ("warm_start", "library"):  # straight to the hard problem, which needs few iterations
+        assert [a[1] for a in sol.attempts] == ["hard"] and sol.iterations < criterion_solution.iterations
+
+
+def test_bad_stages_and_terminal_sets_raise():
+    with pytest.raises(ValueError, match=r"stages must be a non-empty subset of .*got \('guess',\)"):
+        LandingOCP(stages=("guess",))
+    with pytest.raises(ValueError, match="max_error_deg must be in"):
+        TerminalSet(max_error_deg=12.0)
+    with pytest.raises(ValueError, match="kind must be 'exact' or 'criterion', got 'loose'"):
+        TerminalSet(kind="loose")
+
+
+def _fly(env, expert, obs, episode_start=True):
+    while True:
+        action, _ = expert.predict(obs, episode_start=np.array([episode_start]) if episode_start is not None else None)
+        episode_start = False if episode_start is not None else None
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            return info
+
+
+@pytest.mark.parametrize("frequency", [20, 40, 50, 100, 200])
+def test_the_expert_lands_case_1_at_every_control_rate(frequency):
+    env = gym.make("TwinBody-Case1-v0", control_frequency=frequency)
+    expert = ExpertPolicy.for_env(env, weights=Weights.for_case(1))
+    assert expert.ocp.dt / env.unwrapped.dt == pytest.approx(round(expert.ocp.dt / env.unwrapped.dt))
+    obs, _ = env.reset(seed=0)
+    info = _fly(env, expert, obs)
+    assert info["is_success"] and info["orientation_error_deg"] < 2.0
+
+
+def test_the_expert_notices_a_new_drop_without_episode_start():
+    env = gym.make("TwinBody-v0")
+    expert = ExpertPolicy.for_env(env)
+    obs_a, _ = env.reset(seed=3)
+    expert.predict(obs_a)
+    plan_a = expert.plans[0]
+    expert.predict(obs_a)  # the same observation again: the same step, the same plan
+    assert expert.plans[0] is plan_a
+    obs_b, _ = env.reset(seed=5)  # reset -> predict with no episode_start: a new drop at the same time
+    expert.predict(obs_b)
+    assert expert.plans[0] is not plan_a
+    np.testing.assert_allclose(expert.plans[0].x_ref[0, 4:6], obs_b[Obs.theta_R])
+    info = _fly(env, expert, obs_b, episode_start=None)
+    assert info["is_success"]
+
+
+def test_a_moving_drop_at_gimbal_lock_is_planned_from_body_rates():
+    # θL2 = 90°: Euler-angle rates are undefined there; the expert must not need them.
+    env = gym.make("TwinBody-Case1-v0")
+    expert = ExpertPolicy.for_env(env, weights=Weights.for_case(1))
+    q = np.r_[0.3, math.pi / 2, 0.2, 1.2, 0.3]
+    obs, _ = env.reset(options={"posture": q, "velocity": [0.0, 0.0, 0.0, 0.5, -0.2]})
+    action, _ = expert.predict(obs, episode_start=np.array([True]))
+    plan = expert.plans[0].solution
+    assert np.all(np.isfinite(action)) and plan.status != "failed" and plan.zero_momentum is False
+    np.testing.assert_allclose(plan.x[0, 9:11], [0.5, -0.2], atol=1e-12)
+
+
+def test_a_release_within_the_rest_tolerance_counts_as_at_rest():
+    drop = case_drop(1)
+    nudged = Drop(drop.height, drop.posture, velocity=np.r_[0.0, 0.0, 0.0, 1e-12, 0.0], target=drop.target)
+    assert nudged.at_rest
+    sol = LandingOCP(weights=Weights.for_case(1), stages=("soft",)).solve(nudged)
+    assert sol.zero_momentum and sol.feasible
+    env = gym.make("TwinBody-Case1-v0")
+    env.reset(options={"velocity": nudged.velocity})
+    assert env.unwrapped.drop.at_rest

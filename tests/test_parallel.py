@@ -1,4 +1,4 @@
-"""agents.parallel: results in the order of the items, whatever the number of processes."""
+"""twinbody_gym.parallel: results in the order of the items, whatever the number of processes."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import functools
 
 import pytest
 
-from agents.parallel import default_workers, map_chunks
+from twinbody_gym.parallel import default_workers, map_chunks
 
 
 def _scaled(factor: int, items: list[int]) -> list[int]:

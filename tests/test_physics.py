@@ -1,4 +1,4 @@
-"""Physics invariants of the MuJoCo model in free fall (DESIGN.md section 1)."""
+"""Physics invariants of the MuJoCo model in free fall (docs/paper-reading.md section 1)."""
 
 from __future__ import annotations
 

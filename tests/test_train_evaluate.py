@@ -22,6 +22,7 @@ import train
 from agents import demonstrations
 from agents.evaluation import wilson_interval
 from agents.sac import PRETRAINED_MODEL, FixedDrops, SACConfig, TrainingReward
+from twinbody_gym.envs.twinbody_v0 import Obs
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--eval-freq", "150", "--eval-episodes", "2", "--demo-drops", "0", "--no-progress"]
@@ -232,7 +233,7 @@ def test_training_reward_shaping_telescopes() -> None:
     shaped = TrainingReward(gym.make("TwinBody-v0"), shaping_weight=w, success_bonus=0.0, gamma=1.0)
     obs, _ = env.reset(seed=11)
     shaped.reset(seed=11)
-    e0 = env.unwrapped.target.orientation_error(obs[0:9].reshape(3, 3))
+    e0 = env.unwrapped.target.orientation_error(obs[Obs.R_L].reshape(3, 3))
     total = 0.0
     rng = np.random.default_rng(0)
     for _ in range(300):
@@ -249,7 +250,7 @@ def test_training_reward_shaping_telescopes() -> None:
 
 def test_success_bonus_only_on_success() -> None:
     """The bonus comes on the landing step of a successful landing (the expert's Case 1), never otherwise."""
-    from agents.expert import ExpertPolicy
+    from twinbody_gym.expert import ExpertPolicy
 
     bonus = 7.0
     for policy_name in ("zero", "expert"):
@@ -314,3 +315,50 @@ def test_same_seed_same_training(tmp_path: Path) -> None:
     assert not all(params[0][key].equal(params[2][key]) for key in params[0])  # another seed, another run
     first = np.load(tmp_path / "a" / "eval" / "landing.npz")["energy"]
     np.testing.assert_array_equal(first, np.load(tmp_path / "b" / "eval" / "landing.npz")["energy"])
+
+
+def test_every_evaluation_flies_the_same_drops(short_run: Path) -> None:
+    # SB3's evaluate_policy resets n + 1 times for n episodes; without a rewind the second
+    # evaluation would start one drop later. Before learning starts the policy does not change.
+    landing = np.load(short_run / "eval" / "landing.npz")
+    assert list(landing["timesteps"]) == [150, 300]
+    np.testing.assert_array_equal(landing["energy"][0], landing["energy"][1])
+    assert (short_run / "eval" / "best_model.zip").is_file()  # the best by success rate
+
+
+def test_env_kwargs_may_change_the_reward_only() -> None:
+    with pytest.raises(ValueError, match=r"env_kwargs may set the reward's weights only .* got \['tau_max'\]"):
+        SACConfig(env_kwargs={"tau_max": 1e-2})
+    SACConfig(env_kwargs={"orientation_weight": 3.0, "energy_weight": [1.0, 1.0]})
+
+
+def test_the_default_training_path_mixes_demonstrations_and_resumes_with_them(tmp_path: Path) -> None:
+    """demo_fraction > 0 (the default): a DemoReplayBuffer, half of each batch from the expert's
+    landing, kept through a resume (the demonstrations are not solved again)."""
+    from stable_baselines3 import SAC
+
+    config = SACConfig(
+        env_id="TwinBody-Case1-v0", total_timesteps=300, learning_starts=100, batch_size=16, net_arch=[16, 16],
+        demo_drops=1, eval_freq=150, eval_episodes=1, checkpoint_freq=150,
+    )  # fmt: skip
+    (tmp_path / "cfg").mkdir()
+    config.save(tmp_path / "cfg")
+    run = tmp_path / "run"
+    assert train.main(["--config", str(tmp_path / "cfg" / "config.json"), "--out", str(run), "--no-progress"]) == 0
+    demos = np.load(run / demonstrations.DEMO_FILE)
+    solved_at = (run / demonstrations.DEMO_FILE).stat().st_mtime_ns
+
+    def buffer_of(steps: int) -> demonstrations.DemoReplayBuffer:
+        model = SAC.load(run / "checkpoints" / f"sac_{steps}_steps.zip")
+        model.load_replay_buffer(run / "checkpoints" / f"sac_replay_buffer_{steps}_steps.pkl")
+        return model.replay_buffer
+
+    buffer = buffer_of(300)
+    assert isinstance(buffer, demonstrations.DemoReplayBuffer) and buffer.demos.size() == len(demos["reward"])
+    batch = buffer.sample(16)
+    demo_rows = {row.tobytes() for row in demos["obs"].astype(np.float32)}
+    from_demos = [row.numpy().astype(np.float32).tobytes() in demo_rows for row in batch.observations]
+    assert all(from_demos[:8])  # demo_fraction 0.5: the first half of every batch
+    assert train.main(["--resume", str(run), "--timesteps", "450", "--no-progress"]) == 0
+    assert (run / demonstrations.DEMO_FILE).stat().st_mtime_ns == solved_at
+    assert buffer_of(450).demos.size() == len(demos["reward"])

@@ -10,16 +10,15 @@ from gymnasium.envs.registration import register
 
 from twinbody_gym.params import TwinBodyParams
 
-__version__ = "0.3.0"
+__version__ = "0.4.0"
 
 #: Registered environment ids.
 ENV_IDS = ("TwinBody-v0", "TwinBody-Case1-v0", "TwinBody-Case2-v0")
 _ENTRY_POINT = "twinbody_gym.envs.twinbody_v0:TwinBodyEnv"
-# 300 decisions at 100 Hz is 3 s, a 44 m drop: landing always comes first for the default heights.
-MAX_EPISODE_STEPS = 300
-
-register(id="TwinBody-v0", entry_point=_ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS)
-register(id="TwinBody-Case1-v0", entry_point=_ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS, kwargs={"case": 1})
-register(id="TwinBody-Case2-v0", entry_point=_ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS, kwargs={"case": 2})
+# No TimeLimit at registration: the env truncates by itself after `max_flight_time` seconds (3 s),
+# so the limit holds in time whatever the control frequency.
+register(id="TwinBody-v0", entry_point=_ENTRY_POINT)
+register(id="TwinBody-Case1-v0", entry_point=_ENTRY_POINT, kwargs={"case": 1})
+register(id="TwinBody-Case2-v0", entry_point=_ENTRY_POINT, kwargs={"case": 2})
 
 __all__ = ["ENV_IDS", "TwinBodyParams", "__version__"]

@@ -16,11 +16,16 @@ from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.posture import Array
 from twinbody_gym.targets import FACE_NORMALS, Target, face_target, orientation_target
 
+#: Rates (rad/s) up to which a release counts as at rest, i.e. with zero angular momentum: the env's
+#: success criterion, the expert and the analytic model all decide "at rest" by this one number.
+#: Far below any rate a controller could act on, far above round-off.
+REST_TOLERANCE = 1e-6
+
 #: Release heights of random drops (m): damage above 0.5 m, phones are held at 1.3-1.8 m (Sec. IV).
 RANDOM_HEIGHT_RANGE = (0.5, 1.8)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Drop:
     """One drop.
 
@@ -36,10 +41,25 @@ class Drop:
     velocity: Array = field(default_factory=lambda: np.zeros(5))
     target: Target = field(default_factory=lambda: face_target("back"))
 
+    def __eq__(self, other: object) -> bool:
+        """Same height, target and exactly the same posture and rates."""
+        if not isinstance(other, Drop):
+            return NotImplemented
+        return (
+            self.height == other.height
+            and self.target == other.target
+            and np.array_equal(self.posture, other.posture)
+            and np.array_equal(self.velocity, other.velocity)
+        )
+
+    def __hash__(self) -> int:
+        arrays = (np.asarray(a, dtype=float).tobytes() for a in (self.posture, self.velocity))
+        return hash((self.height, self.target, *arrays))
+
     @property
     def at_rest(self) -> bool:
-        """True if released with zero velocities (so zero angular momentum)."""
-        return bool(np.all(self.velocity == 0.0))
+        """True if released at rest: every rate at most :data:`REST_TOLERANCE` (zero angular momentum)."""
+        return bool(np.all(np.abs(self.velocity) <= REST_TOLERANCE))
 
 
 def _deg(values: list[float]) -> Array:

@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from twinbody_gym import posture
+from twinbody_gym.model import half_sizes, plate_vertices
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.posture import Array
 
@@ -101,7 +102,35 @@ class TwinBodyDynamics:
         v_rel = ca.cross(omega_L, rho) + rho_dot
         T = 0.5 * ca.dot(omega_L, I @ omega_L) + 0.5 * ca.dot(omega_R, I @ omega_R) + 0.5 * mu * ca.dot(v_rel, v_rel)
         M = ca.hessian(T, nu)[0]
-        return {"theta": theta, "nu": nu, "T": T, "M": M}
+        return {"theta": theta, "nu": nu, "T": T, "M": M, "omega_R": omega_R}
+
+    @cached_property
+    def omega_R(self) -> ca.Function:
+        """``ω_R`` (R-body angular velocity in R's frame, Eq. 8) from ``θR``, ``ω_L`` and ``θ̇R``."""
+        s = self._symbols
+        return ca.Function("omega_R", [s["theta"], s["nu"]], [s["omega_R"]], ["theta_R", "nu"], ["omega_R"])
+
+    @cached_property
+    def clearance(self) -> ca.Function:
+        """Heights (m) of the R-body's 8 vertices above the L-body's lowest point, in the world frame.
+
+        ``clearance(quat_L, θR, eps)``: positive everywhere means the L-body touches the ground first
+        (the device falls without turning in its last instant). The L-body's lowest point is its
+        centre minus ``Σ_k |R_L[2, k]| h_k`` (h the half sizes); ``|a|`` is taken as
+        ``sqrt(a² + eps²) - eps``, smooth for an optimiser and never more than ``|a|`` (so the
+        clearance is never overstated); ``eps = 0`` gives the exact value.
+        """
+        p = self.params
+        quat, theta, eps = ca.SX.sym("quat", 4), ca.SX.sym("theta_R", 2), ca.SX.sym("eps")
+        R_L = quat_to_matrix_sx(quat)
+        R_LR = rx(theta[0]) @ ry(theta[1])
+        c = ca.DM([0.0, p.com_offset, 0.0])
+        rho = c + R_LR @ c  # L's CoM to R's CoM, L frame
+        vertices = rho + R_LR @ ca.DM(plate_vertices(p).T)  # (3, 8): R's vertices from L's CoM, L frame
+        up = R_L[2, :]  # world height of an L-frame vector
+        depth = ca.dot(ca.sqrt(up.T**2 + eps**2) - eps, ca.DM(half_sizes(p)))  # L's lowest point below its CoM
+        heights = (up @ vertices).T + depth
+        return ca.Function("clearance", [quat, theta, eps], [heights], ["quat_L", "theta_R", "eps"], ["clearance"])
 
     @cached_property
     def mass_matrix(self) -> ca.Function:

@@ -34,31 +34,30 @@ Run ``python -m twinbody_gym.optimal_control --case 1 --plot case1.png`` for the
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import tempfile
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Protocol
 
 import casadi as ca
 import numpy as np
 
 from twinbody_gym import posture
-from twinbody_gym.cases import Drop, case_drop
-from twinbody_gym.dynamics import NU, NX, NZ, TwinBodyDynamics, quat_multiply, quat_to_matrix_sx, rx, ry
-from twinbody_gym.model import half_sizes, plate_vertices
+from twinbody_gym.cases import REST_TOLERANCE, Drop, case_drop
+from twinbody_gym.dynamics import NU, NX, NZ, TwinBodyDynamics, quat_multiply, quat_to_matrix_sx
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.plotting import draw_fig34, pyplot
 from twinbody_gym.posture import Array
+from twinbody_gym.success import MAX_ORIENTATION_ERROR_DEG, MAX_RATE, landing_success
 from twinbody_gym.targets import Target
 
 #: Table III, diag(1/K) for Case 1 and Case 2 (non-dimensional torque levels).
 K_LEVELS = {1: (1.2e-3, 1.0e-3), 2: (4.0e-3, 2.5e-3)}
 #: Table II, diag(1/J): levels of [θL1..3, θR1, θR2, θ̇L1..3, θ̇R1, θ̇R2] (non-dimensional).
 J_LEVELS = (6.28e3, 6.28e3, 6.28e3, 3.14e3, 3.14e3, 0.11e3, 0.02e3, 0.11e3, 0.11e3, 0.02e3)
-
-#: Tolerance on the terminal constraints Ψ that counts as met (rad and rad/s).
-PSI_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -92,6 +91,61 @@ class Weights:
         return cls(K=(1 / K_LEVELS[case][0], 1 / K_LEVELS[case][1]))
 
 
+#: Tolerance on the terminal constraints that counts as met (rad, rad/s, or m per body length).
+PSI_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class TerminalSet:
+    """Where a plan must be at the horizon, when contact with the ground first becomes possible.
+
+    Two kinds:
+
+    * ``"exact"``: the paper's Ψ = 0 (Eq. 29): the target orientation (for a face target: the face
+      exactly down) and every rate zero. Table I is solved with it.
+    * ``"criterion"``: what the success criterion (:mod:`twinbody_gym.success`) asks, with margins:
+      orientation within ``max_error_deg`` of the target, every body angular speed and hinge rate at
+      most ``max_rate``. A landing needs no more, and the set is far larger than a point.
+
+    For a face target both kinds also ask that every R-body vertex is at least ``clearance`` above
+    the L-body's lowest point, in the world frame: the L-body's face touches the ground first.
+
+    Attributes:
+        kind: ``"exact"`` or ``"criterion"``.
+        max_error_deg: largest orientation error (degrees), kind ``"criterion"``.
+        max_rate: largest ``|ω_L|``, ``|ω_R|``, ``|θ̇R1|``, ``|θ̇R2|`` (rad/s), kind ``"criterion"``.
+        clearance: height of the R-body's lowest vertex above the L-body's lowest point (m).
+    """
+
+    kind: str = "criterion"
+    max_error_deg: float = MAX_ORIENTATION_ERROR_DEG / 2
+    max_rate: float = MAX_RATE / 2
+    clearance: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("exact", "criterion"):
+            raise ValueError(f"terminal set kind must be 'exact' or 'criterion', got {self.kind!r}")
+        if not (0 < self.max_error_deg <= MAX_ORIENTATION_ERROR_DEG):
+            raise ValueError(f"max_error_deg must be in (0, {MAX_ORIENTATION_ERROR_DEG}], got {self.max_error_deg!r}")
+        if not (0 < self.max_rate <= MAX_RATE):
+            raise ValueError(f"max_rate must be in (0, {MAX_RATE}] rad/s, got {self.max_rate!r}")
+        if not (math.isfinite(self.clearance) and self.clearance >= 0):
+            raise ValueError(f"clearance must be a finite number >= 0 (m), got {self.clearance!r}")
+
+    @classmethod
+    def exact(cls, clearance: float = 2e-3) -> TerminalSet:
+        """The paper's Ψ = 0."""
+        return cls(kind="exact", clearance=clearance)
+
+    @classmethod
+    def for_target(cls, target: Target) -> TerminalSet:
+        """The default: Ψ = 0 for an orientation target (Table I), the criterion for a face target."""
+        return cls() if target.yaw_free else cls.exact()
+
+    def to_dict(self) -> dict[str, object]:
+        return dataclasses.asdict(self)
+
+
 #: From how many solves in one process ``jit=True`` pays: compiling takes about a minute, then each
 #: solve is about 5x faster.
 JIT_MIN_SOLVES = 20
@@ -102,19 +156,29 @@ class Solution:
     """A solved drop.
 
     Attributes:
-        status: ``"optimal"`` (Ψ met), ``"infeasible"`` (Ψ not met from any of the solver's starts
-            within τmax and the fall time: the best soft-constrained trajectory is returned; a local
-            optimiser cannot prove that no trajectory exists) or ``"failed"`` (no trajectory at all).
+        status: ``"optimal"`` (the hard problem converged: the terminal set is met and the cost is
+            locally minimal), ``"feasible"`` (the terminal set is met by a soft-constrained plan that
+            the hard problem could not improve), ``"infeasible"`` (no start of the cascade met the
+            terminal set within τmax and the fall time: the soft plan closest to it is returned; a
+            local optimiser cannot prove that no trajectory exists) or ``"failed"`` (no trajectory).
         t: node times (s), shape (N+1,); ``t[-1]`` is the horizon.
         x: analytic-model states at the nodes, shape (N+1, 11).
         tau: torques on each interval (N·m), shape (N, 2).
         orientation_error_deg: final orientation error to the target (degrees).
-        max_final_rate: largest final body rate or hinge rate (rad/s).
+        max_final_rate: largest final ``|ω_L|``, ``|ω_R|``, ``|θ̇R1|``, ``|θ̇R2|`` (rad/s), as the
+            success criterion measures it.
+        clearance: final height (m) of the R-body's lowest vertex above the L-body's lowest point
+            (world frame; ``nan`` for an orientation target, where it does not matter).
         energy: torque energy ``∫ τᵀτ dt`` (N²·m²·s).
         cost: the value of Eq. (31) as minimised.
         solve_time: wall time of the solve (s).
         iterations: IPOPT iterations, over all attempts.
-        message: IPOPT's return status.
+        message: IPOPT's return status of the attempt that produced the plan.
+        terminal: the terminal set the drop was solved for.
+        stage: the stage of the cascade that produced the plan (see :data:`STAGES`).
+        attempts: every NLP tried, in order: ``(stage, "soft"|"hard", iterations, IPOPT status)``.
+        zero_momentum: whether the drop has zero angular momentum (released at rest), so that the
+            success criterion's rate bound applies (and the terminal set's rate bound is imposed).
     """
 
     status: str
@@ -123,22 +187,43 @@ class Solution:
     tau: Array
     orientation_error_deg: float
     max_final_rate: float
+    clearance: float
     energy: float
     cost: float
     solve_time: float
     iterations: int
     message: str
+    terminal: TerminalSet = field(default_factory=TerminalSet)
+    stage: str = ""
+    attempts: list[tuple[str, str, int, str]] = field(default_factory=list)
+    zero_momentum: bool = True
     drop: Drop | None = field(default=None, repr=False)
 
     @property
     def feasible(self) -> bool:
-        """True if the terminal constraints were met."""
-        return self.status == "optimal"
+        """True if the plan meets the terminal set."""
+        return self.status in ("optimal", "feasible")
 
     @property
     def residual(self) -> float:
-        """Largest terminal-constraint violation: orientation error (rad) or final rate (rad/s)."""
-        return max(math.radians(self.orientation_error_deg), self.max_final_rate)
+        """How far the plan ends from the terminal set: the largest excess of the orientation error
+        (rad), of the rates (rad/s) and of the clearance shortfall (m per body length)."""
+        ts = self.terminal
+        error, rate = math.radians(self.orientation_error_deg), self.max_final_rate
+        if ts.kind == "criterion":
+            error, rate = error - math.radians(ts.max_error_deg), rate - ts.max_rate
+        if not self.zero_momentum:  # it cannot stop turning: no rate bound
+            rate = 0.0
+        shortfall = 0.0 if math.isnan(self.clearance) else (ts.clearance - self.clearance) / _LENGTH_SCALE
+        value = max(error, rate, shortfall, 0.0)
+        return value if math.isfinite(value) else math.inf
+
+    @property
+    def meets_criterion(self) -> bool:
+        """Whether the plan's final state meets the success criterion in the analytic model (the
+        posture frozen from the horizon to touchdown)."""
+        on_face = None if math.isnan(self.clearance) else self.clearance > 0
+        return landing_success(self.orientation_error_deg, self.max_final_rate, on_face, self.zero_momentum)
 
     def posture_history(self) -> tuple[Array, Array]:
         """``q`` (rad) and ``q̇`` (rad/s) at the nodes, in the paper's coordinates (for plots)."""
@@ -150,9 +235,58 @@ class Solution:
         return np.unwrap(np.array(qs), axis=0), np.array(qds)
 
 
+#: Clearance shortfalls enter residuals per this length (m): a body length (the default's).
+_LENGTH_SCALE = 0.05
+
+#: Compiled RK4 steps, by parameters and model: compiling (with the derivatives IPOPT asks for)
+#: takes about a minute, once per process.
+_JITTED: dict[tuple[TwinBodyParams, str], ca.Function] = {}
+
+#: The stages of :meth:`LandingOCP.solve`, in the order they are tried.
+STAGES = ("warm_start", "library", "soft", "continuation", "loops")
+
+
 def fall_horizon(params: TwinBodyParams, height: float) -> float:
     """Time (s) for the CoM to fall from ``height`` to the device's reach, when contact becomes possible."""
     return math.sqrt(2.0 * max(height - params.reach, 0.0) / params.gravity)
+
+
+def horizon_steps(params: TwinBodyParams, height: float, control_period: float) -> int:
+    """The horizon in whole control periods: the last instant before contact becomes possible."""
+    return max(math.floor(fall_horizon(params, height) / control_period + 1e-9), 1)
+
+
+class TorqueGuesses(Protocol):
+    """What the ``"library"`` stage needs: torque sequences worth starting a drop from."""
+
+    def guesses(self, drop: Drop, dts: Array) -> list[Array]:
+        """Torque sequences (N·m), each of shape ``(len(dts), 2)``, for the intervals ``dts`` (s)."""
+        ...
+
+
+@dataclass
+class _Problem:
+    """One drop's NLP data, shared by the stages."""
+
+    drop: Drop | None
+    target: Target
+    terminal: TerminalSet
+    x0: Array  # the optimiser's initial state (reduced for drops at rest)
+    at_rest: bool
+    zero_momentum: bool
+    dts: Array
+    warm_start: list[Array] = field(default_factory=list)
+    softs: list[Solution] = field(default_factory=list)
+    attempts: list[tuple[str, str, int, str]] = field(default_factory=list)
+
+    @property
+    def n(self) -> int:
+        return len(self.dts)
+
+    @property
+    def tgt(self) -> Array:
+        t = self.target
+        return np.r_[t.face_normal, 0.0] if t.yaw_free else posture.matrix_to_quat(t.R)
 
 
 class LandingOCP:
@@ -161,62 +295,84 @@ class LandingOCP:
     Args:
         params: physical parameters (the same object builds the MuJoCo model).
         weights: cost weights; default Table II-III (Case 1 torque weights).
-        dt: shooting interval (s); two control periods of the environment by default (RK4 is
-            accurate to ~1e-6 rad per 20 ms interval here, and the NLP is half the size).
+        dt: shooting interval (s); default: the whole number of control periods closest to 20 ms
+            (RK4 is accurate to ~1e-6 rad per 20 ms interval here, and the NLP stays small).
         control_period: the environment's control period (s); the horizon is a whole number of
             them, the last instant before contact becomes possible.
-        max_iter: IPOPT iteration limit per attempt.
-        soft_weight: weight of the terminal residuals in the soft problem (the infeasible fallback).
-        n_loops: joint-loop initial guesses tried on the soft problem (0-4).
-        retry_residual: the hard problem is started only from soft solutions closer than this to Ψ = 0
-            (rad or rad/s); farther ones cannot be pulled onto Ψ = 0.
-        face_clearance: for a face target, how far (m) every R-body vertex must stay above the plane
-            of the L-body's face at the end, so that the face touches first.
+        terminal: the terminal set; ``None``: :meth:`TerminalSet.for_target` of each drop (the
+            paper's Ψ for orientation targets, the success criterion for face targets).
+        library: solved drops to start from (the ``"library"`` stage), e.g. a
+            :class:`twinbody_gym.library.PlanLibrary`.
+        stages: the stages of the cascade to run, in order (a subset of :data:`STAGES`).
+        max_iter: IPOPT iteration limit of a soft attempt; hard attempts stop at 100.
+        soft_weight: weight of the terminal residuals in the soft problem.
+        n_loops: joint-loop initial guesses of the ``"loops"`` stage (0-5).
+        retry_residual: the hard problem is started only from soft solutions closer than this to the
+            terminal set (rad or rad/s); farther ones cannot be pulled onto it.
         jit: compile the dynamics and their derivatives to machine code with the system's C
-            compiler (about 5x faster iterations; the first solve of a process pays ~30 s of
-            compilation, so it suits long runs: benchmarks, evaluations).
+            compiler (about 5x faster iterations; the first solve of a process pays the compilation,
+            so it suits long runs: benchmarks, evaluations).
     """
 
     def __init__(
         self,
         params: TwinBodyParams | None = None,
         weights: Weights | None = None,
-        dt: float = 0.02,
+        dt: float | None = None,
         control_period: float = 0.01,
+        terminal: TerminalSet | None = None,
+        library: TorqueGuesses | None = None,
+        stages: tuple[str, ...] = STAGES,
         max_iter: int = 300,
         soft_weight: float = 1e4,
-        n_loops: int = 4,
+        n_loops: int = 5,
         retry_residual: float = math.radians(30.0),
-        face_clearance: float = 2e-3,
         jit: bool = False,
     ) -> None:
         self.params = params or TwinBodyParams()
         self.weights = weights or Weights()
-        if not (math.isfinite(control_period) and control_period > 0):
-            raise ValueError(f"control_period must be > 0, got {control_period!r}")
+        if not (isinstance(control_period, (int, float)) and math.isfinite(control_period) and control_period > 0):
+            raise ValueError(f"control_period must be a finite number > 0 (s), got {control_period!r}")
+        if dt is None:
+            dt = control_period * max(1, round(0.02 / control_period))
         ratio = dt / control_period
         if not (math.isfinite(dt) and dt > 0 and abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1):
             raise ValueError(f"dt must be a positive multiple of control_period {control_period!r}, got {dt!r}")
+        unknown = [s for s in stages if s not in STAGES]
+        if unknown or not stages:
+            raise ValueError(f"stages must be a non-empty subset of {STAGES}, got {stages!r}")
         self.control_period = control_period
         self.dt = dt
+        self.terminal = terminal
+        self.library = library
+        self.stages = tuple(stages)
         self.max_iter = max_iter
         self.soft_weight = soft_weight
         self.n_loops = n_loops
         self.retry_residual = retry_residual
-        self.face_clearance = face_clearance
         self.jit = jit
-        self._jitted: dict[str, ca.Function] = {}
         self.dynamics = TwinBodyDynamics(self.params, rk4_substeps=1)
+
+    def settings(self, target: Target) -> dict[str, object]:
+        """The settings that decide the solution of a drop to ``target`` (recorded in a plan library)."""
+        return {
+            "dt": self.dt,
+            "control_period": self.control_period,
+            "terminal": (self.terminal or TerminalSet.for_target(target)).to_dict(),
+            "weights": dataclasses.asdict(self.weights),
+            "soft_weight": self.soft_weight,
+        }
 
     # ------------------------------------------------------------------ NLP construction
     @lru_cache(maxsize=64)  # noqa: B019  (one NLP per horizon length and problem kind, reused)
-    def _nlp(self, n: int, yaw_free: bool, soft: bool, at_rest: bool) -> tuple[ca.Opti, dict]:
+    def _nlp(
+        self, n: int, yaw_free: bool, soft: bool, at_rest: bool, zero_momentum: bool, terminal: TerminalSet
+    ) -> tuple[ca.Opti, dict]:
         # Drops at rest use the zero-momentum model (8 states, Eq. 11 reduced by the conserved
         # momentum); others the full 11-state model.
         nx, step = (NZ, self.dynamics.step_zero_momentum) if at_rest else (NX, self.dynamics.step)
         if self.jit:
             step = self._compiled(step)
-        rates = slice(6, 8) if at_rest else slice(6, 11)  # at zero momentum θ̇R = 0 implies ω_L = 0
         opti = ca.Opti()
         X = opti.variable(nx, n + 1)
         U = opti.variable(NU, n)  # τ/τmax
@@ -231,41 +387,54 @@ class LandingOCP:
         opti.subject_to(ca.vec(X[:, 1:] - X_next) == 0)
         w, omega0 = self.weights, math.sqrt(p.tau_max / (p.I_m * math.pi))  # Eq. (15)-(17)
         if at_rest:  # ω_L = A(θR) θ̇R at zero momentum
-            q_dot_star = ca.vertcat(self._omega_L(X[4:6, :], X[6:8, :], n + 1), X[6:8, :]) / omega0
+            omega_L = self._omega_L(X[4:6, :], X[6:8, :], n + 1)
+            theta_R_dot = X[6:8, :]
         else:
-            q_dot_star = X[6:11, :] / omega0
+            omega_L, theta_R_dot = X[6:9, :], X[9:11, :]
+        q_dot_star = ca.vertcat(omega_L, theta_R_dot) / omega0
         cost = (ca.DM(w.K).T @ U**2 + ca.DM(w.J).T @ q_dot_star[:, :n] ** 2) @ dts + ca.dot(
             ca.DM(w.W), q_dot_star[:, n] ** 2
         )
         opti.subject_to(opti.bounded(-1, ca.vec(U), 1))
         opti.subject_to(opti.bounded(p.theta_R1_range[0], X[4, :], p.theta_R1_range[1]))
         opti.subject_to(opti.bounded(p.theta_R2_range[0], X[5, :], p.theta_R2_range[1]))
-        xf = X[:, n]
+        xf, rates_L, rates_hinge = X[:, n], omega_L[:, n], theta_R_dot[:, n]
+        rates_R = self.dynamics.omega_R(xf[4:6], ca.vertcat(rates_L, rates_hinge))
         R_f = quat_to_matrix_sx(xf[0:4])
         if yaw_free:
             down = R_f @ tgt[0:3]  # the face normal in the world frame: must become -e_z
-            psi = ca.vertcat(down[0], down[1], xf[rates])
-            # ½|down + e_z|² = 1 + down_z: zero only with the face down (x² + y² cannot tell down from up).
-            penalty = (1 + down[2]) + ca.sumsqr(xf[rates])
+            misalignment = 1 + down[2]  # 1 - cos(error): zero only with the face down
+            psi = ca.vertcat(down[0], down[1])
         else:
             q_err = quat_multiply(ca.vertcat(tgt[0], -tgt[1:4]), xf[0:4] / ca.norm_2(xf[0:4]))
-            psi = ca.vertcat(q_err[1:4], xf[rates])
-            penalty = ca.sumsqr(psi)
+            misalignment = ca.sumsqr(q_err[1:4])  # sin²(error / 2)
+            psi = q_err[1:4]
+        # With angular momentum the device cannot stop turning: no bound on the final rates then.
+        rates = ca.vertcat(rates_L, rates_hinge) if zero_momentum else ca.DM.zeros(0)
+        penalty = misalignment + ca.sumsqr(rates)
         if yaw_free:
-            # The success criterion also asks that the L-body's face touches first: every vertex
-            # of the R-body must stay above the plane of that face (a condition on θR alone).
-            shortfall = self.face_clearance - self._face_clearance(xf[4:6], tgt[0:3])
-            if soft:
-                penalty += ca.sumsqr(ca.fmax(shortfall, 0) / p.length)
-            else:
-                opti.subject_to(shortfall <= 0)
+            # The L-body's face touches first: every R-body vertex above the L-body's lowest point.
+            clearance = self.dynamics.clearance(xf[0:4], xf[4:6], 0.01)
+            penalty += ca.sumsqr(ca.fmax(terminal.clearance - clearance, 0) / _LENGTH_SCALE)
         rho = opti.parameter()  # weight of the penalty in the soft problem
         if soft:
             cost += rho * penalty
         else:
-            opti.subject_to(psi == 0)
+            if terminal.kind == "exact":
+                # At zero momentum ω_L = A(θR) θ̇R: θ̇R = 0 stops the L-body too, and asking for both
+                # would make the constraints linearly dependent (IPOPT then stalls).
+                opti.subject_to(ca.vertcat(psi, rates_hinge if zero_momentum else rates) == 0)
+                if yaw_free:
+                    opti.subject_to(down[2] <= 0)
+            else:
+                e = math.radians(terminal.max_error_deg)
+                opti.subject_to(misalignment <= (1 - math.cos(e) if yaw_free else math.sin(e / 2) ** 2))
+                if zero_momentum:
+                    r2 = terminal.max_rate**2
+                    opti.subject_to(opti.bounded(-terminal.max_rate, rates_hinge, terminal.max_rate))
+                    opti.subject_to(ca.vertcat(ca.sumsqr(rates_L), ca.sumsqr(rates_R)) <= r2)
             if yaw_free:
-                opti.subject_to(down[2] <= 0)
+                opti.subject_to(clearance >= terminal.clearance)
         opti.minimize(cost)
         opti.solver(
             "ipopt",
@@ -273,8 +442,8 @@ class LandingOCP:
             # A small initial barrier: the start is often near a hinge bound (Case 1: θR2 = -82.6°).
             {
                 "print_level": 0,
-                # The hard problem starts from a converged soft solution: it meets Ψ within a
-                # few dozen iterations or not at all.
+                # The hard problem starts from a converged soft solution or a solved neighbour: it
+                # meets the terminal set within a few dozen iterations or not at all.
                 "max_iter": self.max_iter if soft else min(self.max_iter, 100),
                 "mu_init": 1e-3,
                 "constr_viol_tol": PSI_TOLERANCE / 10,
@@ -288,163 +457,299 @@ class LandingOCP:
         A = self.dynamics.connection.map(m)(theta_R)  # 3 × 2m
         return ca.horzcat(*[A[:, 2 * k : 2 * k + 2] @ theta_R_dot[:, k] for k in range(m)])
 
-    def _face_clearance(self, theta_R: ca.MX, n: ca.MX) -> ca.MX:
-        """Heights (m) of the R-body's 8 vertices above the plane of the L-body face with outward
-        normal ``n`` (L frame), when that face is down."""
-        p = self.params
-        c = ca.DM([0.0, p.com_offset, 0.0])
-        R_LR = rx(theta_R[0]) @ ry(theta_R[1])
-        vertices = c + R_LR @ (ca.DM(plate_vertices(p).T) + c)  # (3, 8), L frame, from L's CoM
-        face_offset = ca.dot(ca.fabs(n), ca.DM(half_sizes(p)))  # distance of that face from L's CoM
-        return (face_offset - n.T @ vertices).T
-
     def compile(self) -> None:
         """With ``jit``, compile the dynamics now rather than in the first solve (for fair timings)."""
         if self.jit:
             for step in (self.dynamics.step_zero_momentum, self.dynamics.step):
-                self._compiled(step)
+                f = self._compiled(step)
+                f(np.zeros(f.size1_in(0)), np.zeros(NU), 0.0)  # CasADi compiles at the first call
 
     def _compiled(self, step: ca.Function) -> ca.Function:
-        name = step.name()
-        if name not in self._jitted:
+        key = (self.params, step.name())
+        if key not in _JITTED:  # shared by every LandingOCP of these parameters in this process
             x, u, h = (ca.SX.sym(n, step.size1_in(i)) for i, n in enumerate(("x", "tau", "dt")))
             jit_options = {"flags": ["-O1"], "verbose": False, "directory": tempfile.gettempdir()}
             options = {"jit": True, "compiler": "shell", "jit_options": jit_options}
-            self._jitted[name] = ca.Function(f"{name}_jit", [x, u, h], [step(x, u, h)], options)
-        return self._jitted[name]
+            _JITTED[key] = ca.Function(f"{step.name()}_jit", [x, u, h], [step(x, u, h)], options)
+        return _JITTED[key]
 
     # ------------------------------------------------------------------ solving
-    def solve(self, drop: Drop, warm_start: Solution | None = None) -> Solution:
-        """Solve the drop; never raises for an infeasible drop (see :class:`Solution`).
-
-        Strategy (the same for every drop, nothing tuned per drop): the hard-constrained problem
-        from the warm start if one is given; otherwise, or if that fails, the soft problem (Ψ as a
-        penalty), which IPOPT converges from rest, and the hard problem started from its solution.
-        If that fails, once more through a 100x stiffer soft problem (continuation), then the same
-        from ``n_loops`` fixed joint-loop trajectories in turn. If none
-        meets Ψ, Ψ is taken as unreachable: the soft solution closest to it is returned, marked
-        infeasible, with its residual.
-        """
-        start = time.perf_counter()
-        # The horizon: whole control periods, so that a policy replays the torques exactly.
-        tf = (
-            max(math.floor(fall_horizon(self.params, drop.height) / self.control_period + 1e-9), 1)
-            * self.control_period
-        )
+    def horizon(self, height: float) -> Array:
+        """The shooting intervals (s) of a drop from ``height``: whole control periods, so that a
+        policy replays the torques exactly; the last interval may be shorter than ``dt``."""
+        tf = horizon_steps(self.params, height, self.control_period) * self.control_period
         n = max(1, math.ceil(tf / self.dt - 1e-9))
         dts = np.full(n, self.dt)
         dts[-1] = tf - self.dt * (n - 1)
-        at_rest = drop.at_rest
+        return dts
+
+    def solve(self, drop: Drop, warm_start: Solution | list[Array] | None = None) -> Solution:
+        """Solve the drop; never raises for an infeasible drop (see :class:`Solution`).
+
+        ``warm_start``: a solution of this drop's horizon, or torque sequences (N·m, one row per
+        shooting interval) to start from. See :meth:`solve_state` for the cascade.
+        """
         x0 = self.dynamics.state_from_posture(drop.posture, drop.velocity)
+        return self._solve(drop, drop.height, drop.target, x0, drop.at_rest, warm_start)
+
+    def solve_state(self, x0: Array, height: float, target: Target) -> Solution:
+        """Solve from an analytic-model state ``x0`` (11), as a release from ``height`` (m).
+
+        For plans made in flight, where the body rates are measured: no Euler-angle rates (singular
+        at θL2 = ±90°) are involved. The zero-momentum model is used if every rate is below
+        :data:`twinbody_gym.cases.REST_TOLERANCE`.
+
+        The cascade (:data:`STAGES`; the same for every drop, nothing tuned per drop), stopped as
+        soon as a plan meets the terminal set:
+
+        1. ``warm_start``: the hard problem (the terminal set as constraints) from the given start;
+        2. ``library``: the same from each of the library's guesses (neighbouring solved drops);
+        3. ``soft``: the soft problem (the terminal residuals as a penalty), which IPOPT converges
+           from rest, then the hard problem from its solution;
+        4. ``continuation``: from the best soft plan so far (or from rest), a 100x stiffer soft
+           problem, then the hard problem;
+        5. ``loops``: the soft and then the hard problem from hinge loops inside the hinge ranges.
+
+        If none meets the terminal set, the soft plan closest to it (:attr:`Solution.residual`, which
+        counts the clearance) is returned, marked infeasible.
+        """
+        x0 = np.asarray(x0, dtype=float)
+        at_rest = bool(np.all(np.abs(x0[6:11]) <= REST_TOLERANCE))
+        return self._solve(None, height, target, x0, at_rest, None)
+
+    def _zero_momentum(self, x0: Array) -> bool:
+        """Whether the state's angular momentum is that of rates below REST_TOLERANCE."""
+        M = np.asarray(self.dynamics.mass_matrix(x0[4:6]))
+        equivalent_rates = np.linalg.solve(M[0:3, 0:3], M[0:3, :] @ x0[6:11])  # ω_L with the hinges locked
+        return bool(np.all(np.abs(equivalent_rates) <= REST_TOLERANCE))
+
+    def _solve(
+        self,
+        drop: Drop | None,
+        height: float,
+        target: Target,
+        x0: Array,
+        at_rest: bool,
+        warm_start: Solution | list[Array] | None,
+    ) -> Solution:
+        start = time.perf_counter()
+        zero_momentum = at_rest or self._zero_momentum(x0)
         if at_rest:
             x0 = np.r_[x0[0:6], x0[9:11]]
-        target = drop.target
-        tgt = np.r_[target.face_normal, 0.0] if target.yaw_free else posture.matrix_to_quat(target.R)
-        rest = (np.tile(x0, (n + 1, 1)), np.zeros((n, NU)))
-        iterations = 0
-
-        def attempt(soft: bool, guess: tuple[Array, Array], rho: float = self.soft_weight) -> tuple[Solution, bool]:
-            nonlocal iterations
-            opti, v = self._nlp(n, target.yaw_free, soft, at_rest)
-            opti.set_value(v["rho"], rho)
-            opti.set_value(v["x0"], x0)
-            opti.set_value(v["dts"], dts)
-            opti.set_value(v["tgt"], tgt)
-            opti.set_initial(v["X"], guess[0].T)
-            opti.set_initial(v["U"], guess[1].T)
-            try:
-                value = opti.solve_limited().value
-            except RuntimeError:  # IPOPT gave up ("Infeasible_Problem_Detected", ...): keep its last iterate
-                value = opti.debug.value
-            stats = opti.stats()
-            iterations += int(stats.get("iter_count", 0))
-            X = np.asarray(value(v["X"])).reshape(len(x0), n + 1).T
-            if at_rest:
-                X = self.dynamics.expand(X)
-            U = np.asarray(value(v["U"])).reshape(NU, n).T
-            result = self._result(X, U, dts, target, float(value(v["cost"])), drop)
-            result.message = stats.get("return_status", "")
-            converged = bool(stats.get("success")) and np.all(np.isfinite(X)) and np.all(np.isfinite(U))
-            return result, converged and (soft or result.residual < 1e-4)
-
-        ok = False
-        if warm_start is not None and len(warm_start.tau) == n:
-            result, ok = attempt(False, (self._reduce(warm_start.x, at_rest), warm_start.tau / self.params.tau_max))
-        guesses = iter([rest, *self._loop_guesses(x0, dts, at_rest)])
-        softs: list[Solution] = []
-        while not ok:
-            # The soft problem converges from rest or from a joint loop; the hard one, started from
-            # its solution, then needs a few iterations, or fails fast if Ψ is out of reach.
-            guess = next(guesses, None)
-            if guess is None:
+        terminal = self.terminal or TerminalSet.for_target(target)
+        if isinstance(warm_start, Solution):
+            warm_start = [warm_start.tau]
+        p = _Problem(drop, target, terminal, x0, at_rest, zero_momentum, self.horizon(height), list(warm_start or []))
+        result = None
+        for name in self.stages:
+            result = getattr(self, f"_stage_{name}")(p)
+            if result is not None:
                 break
-            soft, converged = attempt(True, guess)
-            if not converged:
-                continue
-            softs.append(soft)
-            if soft.residual < self.retry_residual:
-                result, ok = attempt(False, (self._reduce(soft.x, at_rest), soft.tau / self.params.tau_max))
-                if not ok:
-                    # Continuation: a 100x stiffer penalty from the soft solution pulls it closer
-                    # to Ψ = 0, where the hard problem can take over.
-                    stiff, converged = attempt(
-                        True, (self._reduce(soft.x, at_rest), soft.tau / self.params.tau_max), 100 * self.soft_weight
-                    )
-                    if converged:
-                        softs.append(stiff)
-                        result, ok = attempt(False, (self._reduce(stiff.x, at_rest), stiff.tau / self.params.tau_max))
-        if not ok:
-            result = min(softs, key=lambda r: r.residual) if softs else attempt(True, rest)[0]
-        result.status = "optimal" if ok else ("infeasible" if np.all(np.isfinite(result.x)) else "failed")
+        if result is None:
+            result = (
+                min(p.softs, key=lambda r: r.residual) if p.softs else self._attempt(p, "soft", True, self._rest(p))
+            )
+            result.status = "infeasible" if np.all(np.isfinite(result.x)) else "failed"
         result.solve_time = time.perf_counter() - start
-        result.iterations = iterations
+        result.attempts = p.attempts
+        result.iterations = sum(a[2] for a in p.attempts)
         return result
 
-    def _loop_guesses(self, x0: Array, dts: Array, at_rest: bool) -> list[tuple[Array, Array]]:
-        """Rollouts of fixed joint-torque loops (both senses, one and two cycles) from ``x0``."""
-        t = np.r_[0.0, np.cumsum(dts)][:-1] / max(float(np.sum(dts)), 1e-9)
-        patterns = [(1, 1.0), (1, -1.0), (2, 1.0), (2, -1.0)][: self.n_loops]
-        step = self.dynamics.step_zero_momentum if at_rest else self.dynamics.step
-        lo = np.array([self.params.theta_R1_range[0], self.params.theta_R2_range[0]])
-        hi = np.array([self.params.theta_R1_range[1], self.params.theta_R2_range[1]])
+    # ------------------------------------------------------------------ the stages
+    def _stage_warm_start(self, p: _Problem) -> Solution | None:
+        return self._hard_from_torques(p, "warm_start", p.warm_start)
+
+    def _stage_library(self, p: _Problem) -> Solution | None:
+        if self.library is None or p.drop is None:
+            return None
+        return self._hard_from_torques(p, "library", self.library.guesses(p.drop, p.dts))
+
+    def _stage_soft(self, p: _Problem) -> Solution | None:
+        return self._soft_then_hard(p, "soft", self._rest(p))
+
+    def _stage_continuation(self, p: _Problem) -> Solution | None:
+        best = min(p.softs, key=lambda r: r.residual) if p.softs else None
+        if best is not None and best.residual >= self.retry_residual:
+            return None
+        guess = self._rest(p) if best is None else self._guess(best, p)
+        return self._soft_then_hard(p, "continuation", guess, 100 * self.soft_weight)
+
+    def _stage_loops(self, p: _Problem) -> Solution | None:
+        for guess in self._loop_guesses(p)[: self.n_loops]:
+            result = self._soft_then_hard(p, "loops", guess)
+            if result is not None:
+                return result
+        return None
+
+    # ------------------------------------------------------------------ attempts
+    def _hard_from_torques(self, p: _Problem, stage: str, torques: list[Array]) -> Solution | None:
+        for tau in torques:
+            if len(tau) != p.n:
+                continue
+            result = self._attempt(p, stage, False, self._rollout(p, tau / self.params.tau_max))
+            if result.feasible:
+                return result
+        return None
+
+    def _soft_then_hard(
+        self, p: _Problem, stage: str, guess: tuple[Array, Array], rho: float | None = None
+    ) -> Solution | None:
+        soft = self._attempt(p, stage, True, guess, rho)
+        if soft.status != "converged":
+            return None
+        p.softs.append(soft)
+        if soft.residual >= self.retry_residual:
+            return None
+        hard = self._attempt(p, stage, False, self._guess(soft, p))
+        if hard.feasible:
+            return hard
+        if soft.residual <= PSI_TOLERANCE:  # the soft plan is inside the set: good enough
+            soft.status = "feasible"
+            return soft
+        return None
+
+    def _attempt(
+        self, p: _Problem, stage: str, soft: bool, guess: tuple[Array, Array], rho: float | None = None
+    ) -> Solution:
+        """One NLP: soft (status ``"converged"`` or ``""``) or hard (``"optimal"`` if it met the set)."""
+        opti, v = self._nlp(p.n, p.target.yaw_free, soft, p.at_rest, p.zero_momentum, p.terminal)
+        opti.set_value(v["rho"], self.soft_weight if rho is None else rho)
+        opti.set_value(v["x0"], p.x0)
+        opti.set_value(v["dts"], p.dts)
+        opti.set_value(v["tgt"], p.tgt)
+        opti.set_initial(v["X"], guess[0].T)
+        opti.set_initial(v["U"], guess[1].T)
+        try:
+            value = opti.solve_limited().value
+        except RuntimeError:  # IPOPT gave up ("Infeasible_Problem_Detected", ...): keep its last iterate
+            value = opti.debug.value
+        stats = opti.stats()
+        message = str(stats.get("return_status", ""))
+        p.attempts.append((stage, "soft" if soft else "hard", int(stats.get("iter_count", 0)), message))
+        X = np.asarray(value(v["X"])).reshape(len(p.x0), p.n + 1).T
+        if p.at_rest:
+            X = self.dynamics.expand(X)
+        U = np.asarray(value(v["U"])).reshape(NU, p.n).T
+        result = self._result(X, U, p, float(value(v["cost"])))
+        result.stage, result.message = stage, message
+        converged = bool(stats.get("success")) and np.all(np.isfinite(X)) and np.all(np.isfinite(U))
+        if converged:
+            result.status = "converged" if soft else ("optimal" if result.residual < 1e-4 else "")
+        return result
+
+    # ------------------------------------------------------------------ initial guesses
+    def _rest(self, p: _Problem) -> tuple[Array, Array]:
+        return np.tile(p.x0, (p.n + 1, 1)), np.zeros((p.n, NU))
+
+    def _guess(self, sol: Solution, p: _Problem) -> tuple[Array, Array]:
+        x = np.c_[sol.x[:, 0:6], sol.x[:, 9:11]] if p.at_rest else sol.x
+        return x, sol.tau / self.params.tau_max
+
+    def _bounds(self) -> tuple[Array, Array]:
+        p = self.params
+        return np.array([p.theta_R1_range[0], p.theta_R2_range[0]]), np.array(
+            [p.theta_R1_range[1], p.theta_R2_range[1]]
+        )
+
+    def _rollout(self, p: _Problem, U: Array) -> tuple[Array, Array]:
+        """States of the model under the normalised torques ``U`` from the drop's initial state
+        (hinge angles held inside their ranges: a guess only needs to respect the bounds)."""
+        U = np.clip(U, -1.0, 1.0)
+        step = self.dynamics.step_zero_momentum if p.at_rest else self.dynamics.step
+        lo, hi = self._bounds()
+        X = [p.x0]
+        for u, h in zip(U, p.dts):
+            x = np.asarray(step(X[-1], u * self.params.tau_max, h)).ravel()
+            if not np.all(np.abs(x) < 1e6):  # spun up without bound: hold the last state
+                x = X[-1].copy()
+            x[0:4] /= np.linalg.norm(x[0:4])
+            x[4:6] = np.clip(x[4:6], lo, hi)
+            X.append(x)
+        return np.array(X), U
+
+    def _loop_guesses(self, p: _Problem) -> list[tuple[Array, Array]]:
+        """Hinge paths that stay inside the hinge ranges: from the initial hinge angles to the middle
+        of the ranges (θR1 = 90°: the R-body upright, clear of the ground), directly or round one or
+        two loops of either sense; zero hinge rates at both ends. The torques are the model's
+        inverse dynamics along the path (clipped to τmax), the states the path itself."""
+        lo, hi = self._bounds()
+        margin = np.radians(5.0)
+        centre, half = (lo + hi) / 2, (hi - lo) / 2 - margin
+        t = np.r_[0.0, np.cumsum(p.dts)]
+        s = t / t[-1]
+        shape = s**2 * (3 - 2 * s)  # smoothstep: zero rates at both ends
+        theta0 = p.x0[4:6].copy()
         guesses = []
-        for cycles, sense in patterns:
-            U = 0.8 * np.c_[np.sin(2 * np.pi * cycles * t), sense * np.cos(2 * np.pi * cycles * t)]
-            X = [x0]
-            for u, h in zip(U, dts):
-                x = np.asarray(step(X[-1], u * self.params.tau_max, h)).ravel()
-                if not np.all(np.abs(x) < 1e6):  # a loop that spins up without bound is no guess
-                    break
-                x[0:4] /= np.linalg.norm(x[0:4])
-                x[4:6] = np.clip(x[4:6], lo, hi)  # a guess only needs to respect the bounds
-                X.append(x)
-            if len(X) == len(dts) + 1:
-                guesses.append((np.array(X), U))
+        for cycles, sense in ((0, 0.0), (1, 1.0), (1, -1.0), (2, 1.0), (2, -1.0)):
+            phase = 2 * np.pi * cycles * shape
+            loop = 0.6 * half * np.c_[np.sin(phase), sense * (1 - np.cos(phase)) / 2]
+            path = theta0 + np.outer(shape, centre - theta0) + loop
+            path = np.clip(path, lo + margin, hi - margin)
+            path[0] = theta0
+            guesses.append(self._kinematic_guess(p, path, t))
         return guesses
 
-    @staticmethod
-    def _reduce(x: Array, at_rest: bool) -> Array:
-        return np.c_[x[:, 0:6], x[:, 9:11]] if at_rest else x
+    def _kinematic_guess(self, p: _Problem, path: Array, t: Array) -> tuple[Array, Array]:
+        """States along a hinge path (orientation integrated at zero momentum) and the torques that
+        the model needs to follow it (clipped)."""
+        rates = np.gradient(path, t, axis=0)
+        rates[0] = rates[-1] = 0.0
+        accel = np.diff(rates, axis=0) / np.diff(t)[:, None]
+        f = self.dynamics.f_zero_momentum
+        quat = p.x0[0:4].copy()
+        X, U = [], []
+        for k in range(len(t)):
+            z = np.r_[quat, path[k], rates[k]]
+            X.append(z)
+            if k == len(t) - 1:
+                break
+            # θ̈ = a0 + B τ (linear in τ): τ = B⁻¹(θ̈_path - a0).
+            a0 = np.asarray(f(z, np.zeros(2))).ravel()[6:8]
+            B = np.column_stack([np.asarray(f(z, e)).ravel()[6:8] - a0 for e in np.eye(2)])
+            U.append(np.clip(np.linalg.solve(B, accel[k] - a0) / self.params.tau_max, -1.0, 1.0))
+            omega = np.asarray(self.dynamics.connection(path[k])) @ rates[k]
+            quat = posture.matrix_to_quat(
+                posture.quat_to_matrix(quat) @ posture.rotation_from_vector(omega * (t[k + 1] - t[k]))
+            )
+        X = np.array(X)
+        if not p.at_rest:  # the full state: body rates from the connection (the guess needs no more)
+            X = self.dynamics.expand(X)
+        return X, np.array(U)
 
-    def _result(self, X: Array, U: Array, dts: Array, target: Target, cost: float, drop: Drop) -> Solution:
+    # ------------------------------------------------------------------ results
+    def _result(self, X: Array, U: Array, p: _Problem, cost: float) -> Solution:
         tau = np.clip(U, -1.0, 1.0) * self.params.tau_max
-        xf = X[-1]
-        finite = bool(np.all(np.isfinite(xf[0:4])) and np.linalg.norm(xf[0:4]) > 0)
-        error = target.orientation_error(posture.quat_to_matrix(xf[0:4])) if finite else math.nan
+        error, max_rate, clearance = self.final_state_measures(X[-1], p.target)
         return Solution(
             status="",
-            t=np.r_[0.0, np.cumsum(dts)],
+            t=np.r_[0.0, np.cumsum(p.dts)],
             x=X,
             tau=tau,
             orientation_error_deg=math.degrees(error),
-            max_final_rate=float(np.max(np.abs(xf[6:11]))),
-            energy=float(np.sum(np.sum(tau**2, axis=1) * dts)),
+            max_final_rate=max_rate,
+            clearance=clearance,
+            energy=float(np.sum(np.sum(tau**2, axis=1) * p.dts)),
             cost=cost,
             solve_time=0.0,
             iterations=0,
             message="",
-            drop=drop,
+            terminal=p.terminal,
+            zero_momentum=p.zero_momentum,
+            drop=p.drop,
         )
+
+    def final_state_measures(self, x: Array, target: Target) -> tuple[float, float, float]:
+        """Orientation error (rad), largest rate as the success criterion measures it (rad/s) and
+        clearance (m, ``nan`` for an orientation target) of a model state ``x`` (11)."""
+        if not (np.all(np.isfinite(x)) and np.linalg.norm(x[0:4]) > 0):
+            return math.nan, math.nan, math.nan
+        error = target.orientation_error(posture.quat_to_matrix(x[0:4]))
+        omega_R = posture.body_R_rates(x[4:6], x[6:9], x[9:11])
+        max_rate = max(float(np.linalg.norm(x[6:9])), float(np.linalg.norm(omega_R)), float(np.abs(x[9:11]).max()))
+        clearance = (
+            float(np.min(np.asarray(self.dynamics.clearance(x[0:4], x[4:6], 0.0)))) if target.yaw_free else math.nan
+        )
+        return error, max_rate, clearance
 
 
 # ---------------------------------------------------------------------- command line and figures

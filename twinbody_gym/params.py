@@ -4,7 +4,7 @@ Every quantity is SI (kg, m, s, N·m, rad). Both the MuJoCo model (:mod:`twinbod
 and the analytic model (:mod:`twinbody_gym.dynamics`) are built from a :class:`TwinBodyParams`,
 so the two cannot drift apart.
 
-Reading of the paper (Sec. IV, Tables I-II; see ``DESIGN.md`` section 2):
+Reading of the paper (Sec. IV, Tables I-II; see ``docs/paper-reading.md`` section 2):
 
 * ``inertia``: ``Ixx = Iyy = Izz = 8.225 kg·mm²`` per body about its own centre of mass, i.e.
   ``8.225e-6 kg·m²``. This is the paper's value, used as is (not the plate's own inertia, which

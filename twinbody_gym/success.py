@@ -13,6 +13,11 @@ A landing is a success when
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from twinbody_gym.targets import Target
+
 #: Largest orientation error at landing that counts as a success (degrees).
 MAX_ORIENTATION_ERROR_DEG = 10.0
 #: Largest body angular speed or hinge rate at landing that counts as a success (rad/s).
@@ -39,3 +44,11 @@ def landing_success(
     if released_at_rest and max_rate > MAX_RATE:
         return False
     return first_contact_on_face is not False
+
+
+def first_contact_on_face(target: Target, contact_body: str, contact_faces: tuple[str, ...]) -> bool | None:
+    """Rule 3: whether the first contact was on the target face of the L-body (``None`` for an
+    orientation target, which names no face)."""
+    if not target.yaw_free:
+        return None
+    return contact_body == "L" and target.face in contact_faces

@@ -35,7 +35,7 @@ FACE_NORMALS: dict[str, tuple[float, float, float]] = {
 _DOWN = np.array([0.0, 0.0, -1.0])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Target:
     """Where the L-body should be at landing.
 
@@ -50,6 +50,15 @@ class Target:
     name: str
     R: Array
     face: str | None = None
+
+    def __eq__(self, other: object) -> bool:
+        """Same name, face and orientation matrix (exactly)."""
+        if not isinstance(other, Target):
+            return NotImplemented
+        return self.name == other.name and self.face == other.face and np.array_equal(self.R, other.R)
+
+    def __hash__(self) -> int:
+        return hash((self.name, self.face, np.asarray(self.R, dtype=float).tobytes()))
 
     @property
     def yaw_free(self) -> bool:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import sys
 from typing import Any
 
 import gymnasium as gym
@@ -15,12 +17,31 @@ from twinbody_gym import posture
 from twinbody_gym.cases import RANDOM_HEIGHT_RANGE, Drop, case_drop, random_drop, resolve_target
 from twinbody_gym.model import ACTUATOR_NAMES, BODY_NAMES, VERTEX_SIGNS, build_model, half_sizes, plate_vertices
 from twinbody_gym.params import TwinBodyParams
-from twinbody_gym.success import landing_success
+from twinbody_gym.success import first_contact_on_face, landing_success
 from twinbody_gym.targets import FACE_NORMALS, Target
 
 DEFAULT_CAMERA_CONFIG = {"distance": 0.6, "elevation": -20.0, "azimuth": 135.0, "trackbodyid": 1, "lookat": np.zeros(3)}
 
 _OPTION_KEYS = frozenset({"posture", "velocity", "height", "target"})
+#: Episodes are truncated after this much flight (s), whatever the control rate: a 44 m drop, so
+#: landing always comes first for the default heights.
+MAX_FLIGHT_TIME = 3.0
+
+
+class Obs:
+    """Where each quantity sits in the observation vector (the table of :class:`TwinBodyEnv`)."""
+
+    R_L = slice(0, 9)  # L-body orientation, world from body, row-major
+    omega_L = slice(9, 12)  # L-body angular velocity, L frame (rad/s)
+    omega_R = slice(12, 15)  # R-body angular velocity, R frame (rad/s)
+    theta_R = slice(15, 17)  # hinge angles (rad)
+    theta_R_dot = slice(17, 19)  # hinge rates (rad/s)
+    com_height = 19  # m
+    com_speed = 20  # vertical speed of the CoM (m/s), negative falling
+    time_to_landing = 21  # s, if the posture were frozen now
+    R_target = slice(22, 31)  # a target L-body orientation, row-major
+    yaw_free = 31  # 1 for a face target
+    size = 32
 
 
 def _axis_sign(normal: tuple[float, float, float]) -> tuple[int, int]:
@@ -104,14 +125,20 @@ class TwinBodyEnv(gym.Env):
       physics step that crosses the ground is re-integrated in secant steps to the touchdown
       instant (within about a microsecond), so the landing may fall inside a control step; no
       contact force ever acts.
-    - Truncation: 300 steps (3 s, a drop of 44 m) by the registered ``TimeLimit``.
+    - Truncation: after ``max_flight_time`` seconds of flight (3 s, a drop of 44 m), whatever the
+      control frequency; it never comes first from the default heights. (No ``TimeLimit`` wrapper
+      is registered: ``gym.make(..., max_episode_steps=n)`` still adds one.)
 
     On the landing step ``info`` holds ``is_success`` (:func:`twinbody_gym.success.landing_success`),
     ``orientation_error_deg``, ``omega_L`` and ``omega_R`` (angular speeds, rad/s), ``theta_R_dot``
     (rad/s), ``max_rate`` (rad/s), ``landing_time`` (s), ``contact_body`` (``"L"`` or ``"R"``),
-    ``contact_faces`` (names of the faces that the first contact lies on) and ``contact_feature``
-    (``"face"``, ``"edge"`` or ``"corner"``: vertices within ``contact_tolerance`` of the lowest).
-    Every earlier step has ``is_success = False``.
+    ``contact_faces`` (names of the faces that the first contact lies on), ``contact_feature``
+    (``"face"``, ``"edge"`` or ``"corner"``: vertices within ``contact_tolerance`` of the lowest) and
+    ``first_contact_on_face`` (:func:`twinbody_gym.success.first_contact_on_face`; ``None`` for an
+    orientation target). Every earlier step has ``is_success = False``.
+
+    A ``reset()`` that raises (a drop too low for its posture, a bad option) leaves no drop:
+    ``step()`` raises until a reset succeeds.
 
     ## Arguments
 
@@ -119,12 +146,13 @@ class TwinBodyEnv(gym.Env):
     |----------------------|-------------------|-------------------------------------------------------------|
     | ``case``             | ``None``          | 1 or 2: the paper's Table I drop instead of random drops    |
     | ``target``           | ``"back"``        | target of random drops (face name, ``"case1"``, 3 angles)   |
-    | ``height_range``     | ``(0.5, 1.8)``    | release heights of random drops (m)                         |
+    | ``height_range``     | ``(0.5, 1.8)``    | release heights of random drops (m); low end above ``reach`` |
     | ``control_frequency``| ``100``           | decisions per second (Hz); must divide ``1/timestep``       |
     | ``energy_weight``    | ``None``          | ``K`` (2 numbers, 1/(N²·m²·s)); ``None``: ``1/tau_max²``    |
     | ``orientation_weight``| ``1.0``          | weight of the landing orientation error (1/rad)             |
     | ``velocity_weight``  | ``0.1``           | weight of the landing rates (s/rad)                         |
     | ``contact_tolerance``| ``1e-3``          | height band (m) that names the landing face/edge/corner     |
+    | ``max_flight_time``  | ``3.0``           | truncation after this much flight (s)                       |
     | ``params``           | ``TwinBodyParams()`` | all physical parameters                                  |
     | ``**physics``        |                   | any :class:`TwinBodyParams` field, e.g. ``tau_max=2e-3``    |
     | ``render_mode``      | ``None``          | ``"human"``, ``"rgb_array"`` or ``"depth_array"``           |
@@ -133,7 +161,12 @@ class TwinBodyEnv(gym.Env):
 
     ## Version History
 
-    - v0: initial release.
+    - v0 (0.4.0): truncation after ``max_flight_time`` seconds by the env itself (was 300 steps of
+      a registered ``TimeLimit``, wrong at other control rates); ``info["first_contact_on_face"]``;
+      a failed ``reset()`` cannot be stepped; ``height_range`` must start above the device's reach;
+      "released at rest" means every rate within ``twinbody_gym.cases.REST_TOLERANCE``. Results at
+      the default settings are unchanged.
+    - v0 (0.1.0): initial release.
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 100}
@@ -148,6 +181,7 @@ class TwinBodyEnv(gym.Env):
         orientation_weight: float = 1.0,
         velocity_weight: float = 0.1,
         contact_tolerance: float = 1e-3,
+        max_flight_time: float = MAX_FLIGHT_TIME,
         params: TwinBodyParams | None = None,
         render_mode: str | None = None,
         width: int = 480,
@@ -165,6 +199,15 @@ class TwinBodyEnv(gym.Env):
         lo, hi = (float(v) for v in height_range)
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
             raise ValueError(f"height_range must be (low, high) with 0 < low <= high, got {height_range!r}")
+        if case is None and lo <= p.reach:
+            # A random posture can put a point of the device `reach` below its CoM.
+            raise ValueError(
+                f"height_range low end {lo!r} m cannot hold the device: a random posture puts its lowest "
+                f"point up to {p.reach:.4f} m below the centre of mass; use a low end above {p.reach:.4f} m"
+            )
+        if not (math.isfinite(max_flight_time) and max_flight_time > 0):
+            raise ValueError(f"max_flight_time must be a finite number > 0 (s), got {max_flight_time!r}")
+        self.max_flight_time = float(max_flight_time)
         self.height_range = (lo, hi)
         if not (math.isfinite(control_frequency) and control_frequency > 0):
             raise ValueError(f"control_frequency must be > 0, got {control_frequency!r}")
@@ -232,6 +275,7 @@ class TwinBodyEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float64], dict]:
         super().reset(seed=seed)
+        self.drop = None  # until this reset succeeds, step() refuses: no half-placed drop can be stepped
         options = dict(options or {})
         unknown = set(options) - _OPTION_KEYS
         if unknown:
@@ -240,12 +284,13 @@ class TwinBodyEnv(gym.Env):
         base = (
             case_drop(self.case) if self.case else random_drop(self.np_random, self.params, target, self.height_range)
         )
-        self.drop = self._make_drop(base, options, target)
-        self.target = self.drop.target
-        self._obs[22:32] = np.r_[self.target.R.ravel(), float(self.target.yaw_free)]
+        drop = self._make_drop(base, options, target)
+        self._place(drop)
+        self.drop, self.target = drop, drop.target
+        self._obs[Obs.R_target] = self.target.R.ravel()
+        self._obs[Obs.yaw_free] = float(self.target.yaw_free)
         self._energy_total = 0.0
         self._landed = False
-        self._place(self.drop)
         if self.render_mode == "human":
             self.render()
         info = {"height": self.drop.height, "posture": self.drop.posture.copy(), "target": self.target.name}
@@ -308,7 +353,7 @@ class TwinBodyEnv(gym.Env):
     # ------------------------------------------------------------------ step
     def step(self, action: Any) -> tuple[NDArray[np.float64], float, bool, bool, dict[str, Any]]:
         if self.drop is None:
-            raise RuntimeError("call reset() before step()")
+            raise RuntimeError("call reset() before step() (a reset that raised leaves no drop to step)")
         if self._landed:
             raise RuntimeError("the device has landed: call reset() before step()")
         a = np.asarray(action, dtype=np.float64)
@@ -358,9 +403,10 @@ class TwinBodyEnv(gym.Env):
         if self._landed:
             info.update(self._landing_info(obs))
             reward += info["reward_posture"]
+        truncated = not self._landed and d.time >= self.max_flight_time - 1e-9
         if self.render_mode == "human":
             self.render()
-        return obs, reward, self._landed, False, info
+        return obs, reward, self._landed, truncated, info
 
     def _contact_free_steps(self) -> int:
         """How many physics steps from now the device surely stays clear of the ground."""
@@ -413,16 +459,17 @@ class TwinBodyEnv(gym.Env):
     def _get_obs(self) -> NDArray[np.float64]:
         d, obs = self.data, self._obs
         R_L, R_R = d.xmat[self._body_L], d.xmat[self._body_R]
-        obs[0:9] = np.clip(R_L, -1.0, 1.0)  # round-off can put an entry of ±1 an ulp outside the Box
-        obs[9:12] = d.qvel[3:6]  # the free joint's angular velocity is in the body frame
-        obs[12:15] = R_R.reshape(3, 3).T @ d.cvel[self._body_R, 0:3]  # cvel's rotation part is in the world frame
-        obs[15:17] = d.qpos[7:9]
-        obs[17:19] = d.qvel[6:8]
+        obs[Obs.R_L] = np.clip(R_L, -1.0, 1.0)  # round-off can put an entry of ±1 an ulp outside the Box
+        obs[Obs.omega_L] = d.qvel[3:6]  # the free joint's angular velocity is in the body frame
+        obs[Obs.omega_R] = R_R.reshape(3, 3).T @ d.cvel[self._body_R, 0:3]  # cvel's rotation part is in the world frame
+        obs[Obs.theta_R] = d.qpos[7:9]
+        obs[Obs.theta_R_dot] = d.qvel[6:8]
         com_z = d.subtree_com[self._body_L, 2]
         vz = d.subtree_linvel[self._body_L, 2]
         g = self.params.gravity
         h_low = max(self._lowest_height(), 0.0)
-        obs[19:22] = com_z, vz, (vz + math.sqrt(vz * vz + 2.0 * g * h_low)) / g
+        obs[Obs.com_height], obs[Obs.com_speed] = com_z, vz
+        obs[Obs.time_to_landing] = (vz + math.sqrt(vz * vz + 2.0 * g * h_low)) / g
         return obs.copy()
 
     def _vertex_heights(self) -> NDArray[np.float64]:
@@ -454,10 +501,10 @@ class TwinBodyEnv(gym.Env):
         return BODY_NAMES[body], faces, _FEATURE.get(len(faces), "face")
 
     def _landing_info(self, obs: NDArray[np.float64]) -> dict[str, Any]:
-        omega_L, omega_R, theta_R_dot = obs[9:12], obs[12:15], obs[17:19]
-        error = self.target.orientation_error(obs[0:9].reshape(3, 3))
+        omega_L, omega_R, theta_R_dot = obs[Obs.omega_L], obs[Obs.omega_R], obs[Obs.theta_R_dot]
+        error = self.target.orientation_error(obs[Obs.R_L].reshape(3, 3))
         body, faces, feature = self._contact_features()
-        on_face = (body == "L" and self.target.face in faces) if self.target.yaw_free else None
+        on_face = first_contact_on_face(self.target, body, faces)
         rates = np.r_[omega_L, omega_R, theta_R_dot]
         max_rate = max(float(np.linalg.norm(omega_L)), float(np.linalg.norm(omega_R)), float(np.abs(theta_R_dot).max()))
         error_deg = math.degrees(error)
@@ -474,6 +521,7 @@ class TwinBodyEnv(gym.Env):
             "contact_body": body,
             "contact_faces": faces,
             "contact_feature": feature,
+            "first_contact_on_face": on_face,
         }
 
     # ------------------------------------------------------------------ state access for controllers
@@ -491,6 +539,9 @@ class TwinBodyEnv(gym.Env):
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' to make()")
             return None
         if self.mujoco_renderer is None:
+            if "MUJOCO_GL" not in os.environ and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+                # No display: a window-system context would die in MuJoCo's OpenGL; EGL renders headless.
+                os.environ["MUJOCO_GL"] = "egl"
             from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
 
             width, height, camera_name = self._renderer_args

@@ -2,11 +2,14 @@
 
 At the first observation of a drop the expert reads the drop off the observation (release height,
 L-body orientation, hinge angles, target), solves :class:`~twinbody_gym.optimal_control.LandingOCP`
-and linearises the analytic model along the optimal trajectory at the environment's control rate.
-Each step it applies ``u = u_ref(t) - K(t) δx``: the optimal torque plus a time-varying LQR
-correction of the deviation ``δx`` (rotation vector of the L-body orientation error, hinge angles,
-L-body rates, hinge rates), so the small differences between the analytic model and MuJoCo (the
-last interval, the hold after the horizon) do not spoil the landing. It uses only the observation.
+(warm-started from the plan library, :mod:`twinbody_gym.library`, where it applies) and linearises
+the analytic model along the optimal trajectory at the environment's control rate. Each step it
+applies ``u = u_ref(t) - K(t) δx``: the optimal torque plus a time-varying LQR correction of the
+deviation ``δx`` (rotation vector of the L-body orientation error, hinge angles, L-body rates, hinge
+rates), so the small differences between the analytic model and MuJoCo do not spoil the landing.
+After the horizon (the CoM at the device's reach, a few milliseconds before touchdown) a rate
+regulator holds the posture: it stops the hinges within a control period, and with them the
+L-body. It uses only the observation.
 
 ``predict`` has the shape of a stable-baselines3 policy's, so evaluation treats all policies alike.
 """
@@ -15,13 +18,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from twinbody_gym import posture
-from twinbody_gym.cases import Drop
+from twinbody_gym.cases import REST_TOLERANCE, Drop
 from twinbody_gym.dynamics import TwinBodyDynamics
-from twinbody_gym.optimal_control import LandingOCP, Solution, Weights
+from twinbody_gym.envs.twinbody_v0 import Obs
+from twinbody_gym.library import PlanLibrary
+from twinbody_gym.optimal_control import LandingOCP, Solution, TerminalSet, Weights
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.posture import Array
 from twinbody_gym.targets import FACE_NORMALS, Target, face_target
@@ -42,9 +48,16 @@ class ExpertPolicy:
 
     Args:
         params: physical parameters; must be those of the env it acts in.
-        control_period: the env's control period ``env.unwrapped.dt`` (s).
+        control_period: the env's control period ``env.unwrapped.dt`` (s); any the env accepts.
         weights: OCP torque weights (Table III).
-        ocp: a ready :class:`LandingOCP` (its compiled NLPs are reused across drops).
+        terminal: the OCP's terminal set (default: per target, see :class:`TerminalSet`).
+        library: ``"default"`` (the shipped library where it fits these parameters and control
+            period, otherwise none, with a warning), a path or a :class:`PlanLibrary` (refused with
+            :class:`~twinbody_gym.library.LibraryError` if it does not fit), or ``None``.
+        target: the env's target face, to check an explicit library against.
+        jit: compile the NLP's dynamics to C (pays from about 20 drops in a process).
+        ocp: a ready :class:`LandingOCP` (its compiled NLPs are reused across drops); overrides
+            ``weights``, ``terminal``, ``library`` and ``jit``.
     """
 
     def __init__(
@@ -52,24 +65,53 @@ class ExpertPolicy:
         params: TwinBodyParams | None = None,
         control_period: float = 0.01,
         weights: Weights | None = None,
+        terminal: TerminalSet | None = None,
+        library: str | Path | PlanLibrary | None = "default",
+        target: str | None = None,
+        jit: bool = False,
         ocp: LandingOCP | None = None,
     ) -> None:
         self.params = params or TwinBodyParams()
         self.control_period = control_period
-        self.ocp = ocp or LandingOCP(self.params, weights, control_period=control_period)
+        if ocp is None:
+            ocp = LandingOCP(
+                self.params,
+                weights,
+                control_period=control_period,
+                terminal=terminal,
+                library=self._library(library, target),
+                jit=jit,
+            )
+        self.ocp = ocp
         self.model = TwinBodyDynamics(self.params, rk4_substeps=2)
         self.plans: dict[int, Plan] = {}
-        self._last_time: dict[int, float] = {}
+        self._last: dict[int, tuple[float, Array]] = {}
+
+    def _library(self, library: str | Path | PlanLibrary | None, target: str | None) -> PlanLibrary | None:
+        if isinstance(library, str) and library == "default":
+            return PlanLibrary.default(self.params, self.control_period, target)
+        if library is None or isinstance(library, PlanLibrary):
+            if library is not None:
+                library.check(self.params, self.control_period, target)
+            return library
+        return PlanLibrary.load(library, self.params, self.control_period, target)
 
     @classmethod
     def for_env(cls, env, **kwargs) -> ExpertPolicy:
-        """An expert matched to ``env``'s parameters and control period."""
+        """An expert matched to ``env``'s parameters, control period and target."""
         base = env.unwrapped
-        return cls(base.params, base.dt, **kwargs)
+        target = base.default_target.face if base.default_target.yaw_free else None
+        if target is None and kwargs.get("library", "default") == "default":
+            kwargs["library"] = None  # the default library is for face targets only
+        return cls(base.params, base.dt, target=target, **kwargs)
 
     # ------------------------------------------------------------------ the SB3-style interface
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """Actions for one observation (32,) or a batch (n, 32); returns ``(actions, state)``."""
+        """Actions for one observation (32,) or a batch (n, 32); returns ``(actions, state)``.
+
+        A new drop is recognised by ``episode_start``, and without it by the observation itself:
+        the time since release (``-v_z / g``) going back, or a new observation at the same time.
+        """
         obs = np.asarray(observation, dtype=float)
         batch = obs.reshape(-1, obs.shape[-1])
         starts = np.zeros(len(batch), dtype=bool) if episode_start is None else np.asarray(episode_start).reshape(-1)
@@ -79,70 +121,80 @@ class ExpertPolicy:
     def reset(self) -> None:
         """Forget all plans."""
         self.plans.clear()
-        self._last_time.clear()
+        self._last.clear()
 
     # ------------------------------------------------------------------ internals
     def _act(self, index: int, obs: Array, episode_start: bool) -> Array:
-        t = -obs[20] / self.params.gravity  # released at rest: v_z = -g t
-        new_drop = episode_start or index not in self.plans or t < self._last_time.get(index, -1.0) - 1e-9
-        self._last_time[index] = t
+        t = -obs[Obs.com_speed] / self.params.gravity  # released at rest: v_z = -g t
+        last = self._last.get(index)
+        same_step = last is not None and abs(t - last[0]) < 1e-9 and np.array_equal(obs, last[1])
+        new_drop = episode_start or index not in self.plans or last is None
+        new_drop = new_drop or t < last[0] - 1e-9 or (abs(t - last[0]) < 1e-9 and not same_step)
+        self._last[index] = (t, obs.copy())
         if new_drop:
             self.plans[index] = self._plan(obs, t)
         plan = self.plans[index]
         k = round((t - plan.solution.t[0]) / self.control_period)
         if k >= len(plan.u_ref):
-            return np.zeros(2)  # after the horizon all rates are ~0: hold still until touchdown
+            return self._hold(obs)
         dx = self._error(plan.x_ref[max(k, 0)], obs)
         return np.clip(plan.u_ref[k] - plan.gains[k] @ dx, -1.0, 1.0)
+
+    def _hold(self, obs: Array) -> Array:
+        """Torques that stop the hinges within one control period (the locked-momentum inertia
+        ``M̃`` times the rate change, Eq. 11 without the small rate-squared terms)."""
+        theta_R, theta_R_dot = obs[Obs.theta_R], obs[Obs.theta_R_dot]
+        M = np.asarray(self.model.mass_matrix(theta_R))
+        M_locked = M[3:5, 3:5] - M[3:5, 0:3] @ np.linalg.solve(M[0:3, 0:3], M[0:3, 3:5])
+        tau = -M_locked @ theta_R_dot / self.control_period
+        return np.clip(tau / self.params.tau_max, -1.0, 1.0)
 
     @staticmethod
     def _error(x_ref: Array, obs: Array) -> Array:
         R_ref = posture.quat_to_matrix(x_ref[0:4])
-        R = obs[0:9].reshape(3, 3)
+        R = obs[Obs.R_L].reshape(3, 3)
         return np.r_[
             posture.rotation_vector(R_ref.T @ R),
-            obs[15:17] - x_ref[4:6],
-            obs[9:12] - x_ref[6:9],
-            obs[17:19] - x_ref[9:11],
+            obs[Obs.theta_R] - x_ref[4:6],
+            obs[Obs.omega_L] - x_ref[6:9],
+            obs[Obs.theta_R_dot] - x_ref[9:11],
         ]
 
-    def _drop_from_obs(self, obs: Array, t: float) -> Drop:
-        """The drop as the device sees it now; a plan made mid-fall uses the equivalent release height."""
-        R_L = obs[0:9].reshape(3, 3)
-        theta_L = posture.matrix_to_euler123(R_L)
-        q = np.r_[theta_L, obs[15:17]]
-        at_rest = not (np.any(obs[9:12]) or np.any(obs[17:19]))
-        # (Euler rates only when moving: they are undefined at θL2 = ±90°, rest is not.)
-        q_dot = np.zeros(5) if at_rest else np.r_[posture.body_rates_to_euler_rates(theta_L, obs[9:12]), obs[17:19]]
-        # Mid-fall: the release height that leaves as much time before contact as remains now.
-        height = obs[19] if t < 1e-9 else self._equivalent_height(obs)
-        return Drop(height=float(height), posture=q, velocity=q_dot, target=self._target_from_obs(obs))
+    def _state_from_obs(self, obs: Array) -> Array:
+        """The analytic-model state ``x`` (11) of an observation (body rates: no Euler rates)."""
+        quat = posture.matrix_to_quat(obs[Obs.R_L].reshape(3, 3))
+        return np.r_[quat, obs[Obs.theta_R], obs[Obs.omega_L], obs[Obs.theta_R_dot]]
 
     def _equivalent_height(self, obs: Array) -> float:
-        g, z, vz, reach = self.params.gravity, obs[19], obs[20], self.params.reach
+        """The release height that leaves as much time before contact as remains now."""
+        g, z, vz, reach = self.params.gravity, obs[Obs.com_height], obs[Obs.com_speed], self.params.reach
         remaining = (vz + math.sqrt(max(vz * vz + 2 * g * (z - reach), 0.0))) / g
         return reach + 0.5 * g * remaining**2
 
     @staticmethod
     def _target_from_obs(obs: Array) -> Target:
-        R_t = obs[22:31].reshape(3, 3)
-        if obs[31] < 0.5:
+        R_t = obs[Obs.R_target].reshape(3, 3)
+        if obs[Obs.yaw_free] < 0.5:
             return Target(name="orientation", R=R_t)
         n = R_t.T @ np.array([0.0, 0.0, -1.0])  # the body-frame normal that the target puts down
         face = min(FACE_NORMALS, key=lambda f: np.linalg.norm(np.asarray(FACE_NORMALS[f]) - n))
         return face_target(face)
 
     def _plan(self, obs: Array, t: float) -> Plan:
-        drop = self._drop_from_obs(obs, t)
-        solution = self.ocp.solve(drop)
+        x0 = self._state_from_obs(obs)
+        target = self._target_from_obs(obs)
+        height = float(obs[Obs.com_height]) if t < 1e-9 else self._equivalent_height(obs)
+        if np.all(np.abs(x0[6:11]) <= REST_TOLERANCE):  # at rest: a drop the library can know
+            theta_L = posture.matrix_to_euler123(obs[Obs.R_L].reshape(3, 3))
+            drop = Drop(height=height, posture=np.r_[theta_L, x0[4:6]], target=target)
+            solution = self.ocp.solve(drop)
+        else:
+            solution = self.ocp.solve_state(x0, height, target)
         solution.t = solution.t + t
         # The optimal torques at the env's rate (each shooting interval spans whole control periods).
         h = self.control_period
-        steps_per_interval = max(1, round(self.ocp.dt / h))
-        u_ref = np.repeat(solution.tau / self.params.tau_max, steps_per_interval, axis=0)
-        n = max(1, math.ceil((solution.t[-1] - t) / h - 1e-9))
-        u_ref = u_ref[:n]
-        x0 = self.model.state_from_posture(drop.posture, drop.velocity)
+        steps = np.maximum(1, np.round(np.diff(solution.t) / h).astype(int))
+        u_ref = np.repeat(solution.tau / self.params.tau_max, steps, axis=0)
         x_ref = self.model.simulate(x0, u_ref * self.params.tau_max, h)
         return Plan(solution, x_ref, u_ref, self._lqr_gains(x_ref, u_ref))
 
