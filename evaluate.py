@@ -27,7 +27,7 @@ from agents.baselines import RandomPolicy, ZeroTorquePolicy
 from agents.evaluation import Trajectory, run_episode, run_policy, summarize
 from agents.sac import PRETRAINED_MODEL
 
-POLICIES = ("sac", "expert", "zero", "random")
+POLICIES = ("sac", "expert", "bc", "zero", "random")
 CASE_ENVS = {1: "TwinBody-Case1-v0", 2: "TwinBody-Case2-v0"}
 
 
@@ -39,6 +39,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument(
         "--model", type=Path, default=None, help=f"SAC model .zip (default: the shipped {PRETRAINED_MODEL.name})"
+    )
+    parser.add_argument(
+        "--bc-model", type=Path, default=None, help="behaviour-cloning model .pt (default: the shipped one)"
     )
     parser.add_argument("--policies", default=",".join(POLICIES), help=f"comma-separated, from {', '.join(POLICIES)}")
     parser.add_argument("--env", default="TwinBody-v0", help="env id of the drops (default TwinBody-v0)")
@@ -77,9 +80,18 @@ def load_sac(path: Path | None):
         raise UsageError(f"cannot read model file {path}: {type(err).__name__}: {err}") from None
 
 
-def make_policy(name: str, env: gym.Env, sac: Any, drops: int = 1) -> Any:
-    if name == "sac":
-        return sac
+def load_bc(path: Path | None):
+    from agents.bc import PRETRAINED_BC, BCPolicy
+
+    try:
+        return BCPolicy.load(PRETRAINED_BC if path is None else path)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+
+
+def make_policy(name: str, env: gym.Env, learned: dict[str, Any], drops: int = 1) -> Any:
+    if name in learned:
+        return learned[name]
     if name == "zero":
         return ZeroTorquePolicy()
     if name == "random":
@@ -96,12 +108,14 @@ def make_policy(name: str, env: gym.Env, sac: Any, drops: int = 1) -> Any:
 
 def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
     sac = load_sac(args.model) if "sac" in names else None
+    learned = {"sac": sac, "bc": load_bc(args.bc_model) if "bc" in names else None}
     env = gym.make(args.env)
     seeds = list(range(args.seed, args.seed + args.episodes))
     # The expert first: the other policies' energy ratios are taken against it.
     order = sorted(names, key=lambda n: n != "expert")
     records = {
-        n: run_policy(env, make_policy(n, env, sac, len(seeds)), seeds, n, progress=not args.no_progress) for n in order
+        n: run_policy(env, make_policy(n, env, learned, len(seeds)), seeds, n, progress=not args.no_progress)
+        for n in order
     }
     expert = records.get("expert")
     report: dict[str, Any] = {
@@ -120,7 +134,7 @@ def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
             report["cases"][f"case{case}"], report["trajectories"][f"case{case}"] = {}, {}
             for n in names:
                 traj = Trajectory()
-                record = run_episode(case_env, make_policy(n, case_env, sac), seed=0, name=n, trajectory=traj)
+                record = run_episode(case_env, make_policy(n, case_env, learned), seed=0, name=n, trajectory=traj)
                 report["cases"][f"case{case}"][n] = record.to_dict()
                 report["trajectories"][f"case{case}"][n] = traj
     return report

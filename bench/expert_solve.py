@@ -35,7 +35,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root (agents/ is not installed)
 
 import twinbody_gym  # noqa: F401  (registers the envs)
-from twinbody_gym.cases import case_drop
 from twinbody_gym.envs.twinbody_v0 import Obs
 from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.optimal_control import TerminalSet
@@ -53,8 +52,9 @@ _EXPERTS: dict[str, ExpertPolicy] = {}
 def _expert(arm: str, env: gym.Env) -> ExpertPolicy:
     if arm not in _EXPERTS:
         expert = ExpertPolicy.for_env(env, jit=True, **ARMS[arm])
-        expert.ocp.compile()
-        expert.ocp.solve(case_drop(1))  # the first solve of a process builds the NLPs' derivatives
+        seconds = expert.ocp.compile()  # once per process, outside the timed plans
+        if seconds:
+            print(f"compiling the dynamics and their derivatives (once per process): {seconds:.1f} s", flush=True)
         _EXPERTS[arm] = expert
     return _EXPERTS[arm]
 

@@ -214,7 +214,7 @@ def test_config_round_trip_and_errors(tmp_path: Path) -> None:
         SACConfig(gamma=1.5)
 
 
-def test_rl_zoo3_trains_on_the_env(tmp_path: Path) -> None:
+def test_rl_zoo3_trains_and_enjoys_the_env(tmp_path: Path) -> None:
     """The command researchers use: ``python -m rl_zoo3.train --algo sac --env TwinBody-v0 ...``."""
     pytest.importorskip("rl_zoo3")
     cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "sac", "--env", "TwinBody-v0"]
@@ -224,6 +224,11 @@ def test_rl_zoo3_trains_on_the_env(tmp_path: Path) -> None:
     proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert list(tmp_path.rglob("TwinBody-v0.zip"))
+    # And the zoo's enjoy on what it trained (it imports `requests`, which the zoo extra installs).
+    cmd = [sys.executable, "-m", "rl_zoo3.enjoy", "--algo", "sac", "--env", "TwinBody-v0", "--gym-packages"]
+    cmd += ["twinbody_gym", "-f", str(tmp_path), "--no-render", "-n", "100"]
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
+    assert proc.returncode == 0, proc.stderr[-2000:]
 
 
 def test_training_reward_shaping_telescopes() -> None:

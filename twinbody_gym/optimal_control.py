@@ -7,9 +7,20 @@ The paper minimises (Eq. 31)
 subject to the dynamics (Eq. 24-25), the initial state (Eq. 26), the terminal constraints
 Ψ = 0 on the L-body posture and all velocities (Eq. 29) and |τ| <= τmax (Eq. 30), and solves it
 indirectly (costates, backward sweep, hand-picked multipliers ν: the "fatal defect", Sec. IV). Here
-it is transcribed directly: one shooting node per control period of the environment, one RK4 step
-of the analytic model (:mod:`twinbody_gym.dynamics`) per interval, handed to IPOPT through
-CasADi. No multipliers to guess; torque bounds and hinge ranges are plain bounds.
+it is transcribed directly: one shooting node per 20 ms (whole control periods of the environment),
+one RK4 step of the analytic model (:mod:`twinbody_gym.dynamics`) per interval, handed to IPOPT
+through CasADi. No multipliers to guess; torque bounds and hinge ranges are plain bounds.
+
+Terminal set (:class:`TerminalSet`). Ψ = 0 asks for one exact posture at rest; it stays for the
+paper's Table I (orientation targets). For a face target the default terminal set is what the
+success criterion asks, with margins (the face within 5° of down, every rate within 0.5 rad/s,
+the R-body 1 mm above the L-body's lowest point in the world frame): a landing needs no more, and
+far more drops can reach it (``docs/paper-reading.md`` section 3).
+
+Cascade (:data:`STAGES`). A drop is tried from a given warm start, then from the plan library's
+neighbours, then by the soft problem (the terminal residuals as a penalty) from rest, a stiffer
+soft problem (continuation) and hinge loops inside the hinge ranges, each followed by the hard
+problem; it stops at the first plan inside the terminal set, and records which stage made it.
 
 Weights. The paper's weights are non-dimensional "acceptable levels", printed as diag(1/J) and
 diag(1/K) (Tables II-III). With ``t* = ω0 t``, ``ω0 = sqrt(τmax / (I_m π))`` (Eq. 15-17),
@@ -21,12 +32,12 @@ optima the ``J`` term is 0.8% and 0.2% of the cost: the paper's levels make it a
 the rates, the torque term dominates). The angle part
 of Table II (levels 2π rad, "keep the angles within a turn") has no meaning for an orientation on
 SO(3) and the hinge ranges are hard bounds here, so it is left out. ``W`` is blank in the paper
-(0 by default) and Ψ is a hard constraint, so it can only matter in the soft fallback.
+(0 by default); the terminal set is a hard constraint, so ``W`` can only matter in a soft plan.
 
 Horizon. The device lands when its lowest point reaches the ground, which depends on the final
 posture. The horizon ends when the CoM reaches the height ``reach`` (the farthest any point of the
-device can be from its CoM): until then no contact is possible, and with all rates zero at that
-instant the posture is frozen until the landing a few milliseconds later.
+device can be from its CoM): until then no contact is possible. The expert holds the final
+posture with a rate regulator for the few milliseconds from there to touchdown.
 
 Run ``python -m twinbody_gym.optimal_control --case 1 --plot case1.png`` for the paper's Fig. 3 view.
 """
@@ -241,6 +252,7 @@ _LENGTH_SCALE = 0.05
 #: Compiled RK4 steps, by parameters and model: compiling (with the derivatives IPOPT asks for)
 #: takes about a minute, once per process.
 _JITTED: dict[tuple[TwinBodyParams, str], ca.Function] = {}
+_COMPILED: set[TwinBodyParams] = set()  # parameters whose derivatives are compiled too
 
 #: The stages of :meth:`LandingOCP.solve`, in the order they are tried.
 STAGES = ("warm_start", "library", "soft", "continuation", "loops")
@@ -457,12 +469,19 @@ class LandingOCP:
         A = self.dynamics.connection.map(m)(theta_R)  # 3 × 2m
         return ca.horzcat(*[A[:, 2 * k : 2 * k + 2] @ theta_R_dot[:, k] for k in range(m)])
 
-    def compile(self) -> None:
-        """With ``jit``, compile the dynamics now rather than in the first solve (for fair timings)."""
-        if self.jit:
-            for step in (self.dynamics.step_zero_momentum, self.dynamics.step):
-                f = self._compiled(step)
-                f(np.zeros(f.size1_in(0)), np.zeros(NU), 0.0)  # CasADi compiles at the first call
+    def compile(self) -> float:
+        """With ``jit``, compile the dynamics and the derivatives IPOPT asks for now, rather than in
+        the first solve (for fair timings); returns the seconds it took (0 if already done)."""
+        if not self.jit or self.params in _COMPILED:
+            return 0.0
+        start = time.perf_counter()
+        for step in (self.dynamics.step_zero_momentum, self.dynamics.step):
+            f = self._compiled(step)
+            f(np.zeros(f.size1_in(0)), np.zeros(NU), 0.0)  # CasADi compiles at the first call
+        # The derivatives are compiled when an NLP first needs them: one small solve of a drop at rest.
+        LandingOCP(self.params, control_period=self.control_period, stages=("soft",), jit=True).solve(case_drop(1))
+        _COMPILED.add(self.params)
+        return time.perf_counter() - start
 
     def _compiled(self, step: ca.Function) -> ca.Function:
         key = (self.params, step.name())

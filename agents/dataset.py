@@ -1,0 +1,213 @@
+"""The expert's flights as a Minari dataset (Farama's standard for offline RL and imitation data).
+
+Each episode is the expert (:class:`~twinbody_gym.expert.ExpertPolicy`, default plan library) flying
+one drop of the plan library in ``TwinBody-v0``: ``env.reset(seed=s)`` with ``s`` a library seed
+(:data:`twinbody_gym.library.LIBRARY_SEED_BASE` and up), so no episode is an evaluation drop. Stored
+per step: observations, actions, the env's own rewards, terminations, truncations, and the infos
+that matter (``is_success``, ``orientation_error_deg`` (NaN before touchdown), ``torque_energy``,
+``max_rate`` (NaN before touchdown)); per episode its seed, so ``env.reset(seed=episode.id...)``
+replays it. The metadata hold the env spec (``dataset.recover_environment()`` works in a fresh
+process), author, description, code permalink, the algorithm, and the physical parameters and
+OCP settings the expert planned with.
+
+    python -m agents.dataset build [--episodes 3000] [--id twinbody/TwinBody-v0/expert-v0] [--workers N]
+    python -m agents.dataset info [--id ...]
+
+Written atomically: the dataset is made under a temporary root beside Minari's and moved into place
+at the end, so an interrupted build never leaves a dataset that loads as if complete.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import os
+import shutil
+import sys
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import twinbody_gym
+from twinbody_gym.library import LIBRARY_SEED_BASE, PlanLibrary
+from twinbody_gym.optimal_control import JIT_MIN_SOLVES
+from twinbody_gym.parallel import default_workers, map_chunks, process_expert
+
+DATASET_ID = "twinbody/TwinBody-v0/expert-v0"
+ENV_ID = "TwinBody-v0"
+CODE_PERMALINK = "https://github.com/twinbody-gym/twinbody_gym/blob/main/agents/dataset.py"
+INFO_KEYS = ("is_success", "orientation_error_deg", "torque_energy", "max_rate")
+
+
+def _episodes(jit: bool, seeds: list[int]) -> list[dict[str, Any]]:
+    """The expert on the drops ``seeds`` of TwinBody-v0, one dict of arrays per episode."""
+    env = gym.make(ENV_ID)
+    expert = process_expert(env, jit)
+    out = []
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        observations, actions, rewards, terms, truncs = [obs], [], [], [], []
+        infos: dict[str, list] = {k: [False if k == "is_success" else np.nan] for k in INFO_KEYS}  # reset's info
+        infos["torque_energy"][0] = 0.0
+        start = True
+        while True:
+            action, _ = expert.predict(obs, episode_start=np.array([start]))
+            start = False
+            obs, reward, terminated, truncated, info = env.step(action)
+            observations.append(obs)
+            actions.append(action)
+            rewards.append(reward)
+            terms.append(terminated)
+            truncs.append(truncated)
+            for k in INFO_KEYS:
+                infos[k].append(info.get(k, np.nan))
+            if terminated or truncated:
+                break
+        out.append(
+            {
+                "seed": seed,
+                "observations": np.asarray(observations),
+                "actions": np.asarray(actions, dtype=np.float32),
+                "rewards": np.asarray(rewards),
+                "terminations": np.asarray(terms),
+                "truncations": np.asarray(truncs),
+                "infos": {k: np.asarray(v, dtype=bool if k == "is_success" else float) for k, v in infos.items()},
+            }
+        )
+    return out
+
+
+def _metadata(env: gym.Env, episodes: int) -> tuple[dict[str, Any], dict[str, str]]:
+    """Minari's own metadata fields, and this project's (stored beside them as JSON strings)."""
+    base = env.unwrapped
+    standard = {
+        "algorithm_name": "optimal control (direct multiple shooting, IPOPT) + TVLQR, warm-started from a plan library",
+        "author": {"twinbody_gym developers"},
+        "code_permalink": CODE_PERMALINK,
+        "description": (
+            f"{episodes} landings of the optimal-control expert of twinbody_gym {twinbody_gym.__version__} in "
+            f"{ENV_ID}: drops env.reset(seed=s), s = {LIBRARY_SEED_BASE} + i (the plan library's drops, "
+            "disjoint from every evaluation drop); observations, actions, the env's rewards, terminations "
+            "and infos (is_success, orientation_error_deg, torque_energy, max_rate)."
+        ),
+        "requirements": [f"twinbody-gym=={twinbody_gym.__version__}"],
+    }
+    ours = {
+        "twinbody_params": json.dumps(base.params.to_dict()),
+        "twinbody_control_frequency": json.dumps(1.0 / base.dt),
+        "twinbody_expert": json.dumps({"terminal": "TerminalSet.for_target (criterion)", "library": "default"}),
+    }
+    return standard, ours
+
+
+def build(dataset_id: str, episodes: int, workers: int | None = None, progress: bool = True, overwrite: bool = False):
+    """Fly the expert on the first ``episodes`` library drops and write the dataset."""
+    import minari
+    from minari.data_collector import EpisodeBuffer
+    from minari.storage import get_dataset_path
+
+    final = get_dataset_path(dataset_id)
+    if final.exists() and not overwrite:
+        raise FileExistsError(f"dataset {dataset_id} exists at {final}; pass --overwrite to replace it")
+    env = gym.make(ENV_ID)
+    library = PlanLibrary.default(env.unwrapped.params, env.unwrapped.dt, "back")
+    if library is None or len(library) < episodes:
+        raise ValueError(
+            f"the default plan library has {0 if library is None else len(library)} drops, fewer than {episodes}"
+        )
+    seeds = sorted(int(s) for s in library.rows["seed"])[:episodes]
+    work = functools.partial(_episodes, len(seeds) >= JIT_MIN_SOLVES)
+    data = map_chunks(work, seeds, workers or default_workers(len(seeds)), chunk=10, desc="expert episodes",
+                      unit="episode", progress=progress)  # fmt: skip
+    buffers = [
+        EpisodeBuffer(
+            id=i,
+            seed=e["seed"],
+            observations=e["observations"],
+            actions=e["actions"],
+            rewards=list(e["rewards"]),
+            terminations=list(e["terminations"]),
+            truncations=list(e["truncations"]),
+            infos=e["infos"],
+        )
+        for i, e in enumerate(data)
+    ]
+    root = get_dataset_path()
+    tmp_root = root / f".building-{os.getpid()}"
+    previous = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(tmp_root)
+    try:
+        standard, ours = _metadata(env, len(buffers))
+        dataset = minari.create_dataset_from_buffers(
+            dataset_id, buffers, env=env, eval_env=ENV_ID, data_format="hdf5", **standard
+        )
+        dataset.storage.update_metadata(ours)
+    finally:
+        if previous is None:
+            os.environ.pop("MINARI_DATASETS_PATH")
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = previous
+    # Into place in one move: until then no dataset of this id exists to load half-written.
+    namespace = dataset_id.split("/")[0]
+    if not (root / namespace / "namespace_metadata.json").exists() and (tmp_root / namespace).exists():
+        (root / namespace).mkdir(parents=True, exist_ok=True)
+        for f in (tmp_root / namespace).glob("*.json"):
+            shutil.copy(f, root / namespace / f.name)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp_root / dataset_id, final)
+    shutil.rmtree(tmp_root, ignore_errors=True)
+    return load(dataset_id, env)
+
+
+def load(dataset_id: str = DATASET_ID, env: gym.Env | None = None):
+    """Load a dataset; with ``env``, refuse one made with other physical parameters (ValueError naming both)."""
+    import minari
+
+    try:
+        dataset = minari.load_dataset(dataset_id)
+    except (FileNotFoundError, ValueError) as err:
+        raise ValueError(
+            f"no local Minari dataset {dataset_id!r} ({err}); build it with python -m agents.dataset build"
+        ) from None
+    if env is not None:
+        made_with = json.loads(dataset.storage.metadata["twinbody_params"])
+        here = json.loads(json.dumps(env.unwrapped.params.to_dict()))
+        if made_with != here:
+            diff = sorted(k for k in here if made_with.get(k) != here[k])
+            raise ValueError(
+                f"dataset {dataset_id!r} was made with {', '.join(f'{k}={made_with.get(k)!r}' for k in diff)}; "
+                f"this env has {', '.join(f'{k}={here[k]!r}' for k in diff)}"
+            )
+    return dataset
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="The expert's flights as a Minari dataset.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    b = sub.add_parser("build")
+    b.add_argument("--id", default=DATASET_ID)
+    b.add_argument("--episodes", type=int, default=3000)
+    b.add_argument("--workers", type=int, default=None)
+    b.add_argument("--overwrite", action="store_true")
+    b.add_argument("--no-progress", dest="progress", action="store_false")
+    i = sub.add_parser("info")
+    i.add_argument("--id", default=DATASET_ID)
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "build":
+            dataset = build(args.id, args.episodes, args.workers, args.progress, args.overwrite)
+        else:
+            dataset = load(args.id)
+    except (ValueError, FileExistsError) as err:
+        print(f"dataset: error: {err}", file=sys.stderr)
+        return 2
+    print(f"{args.id}: {dataset.total_episodes} episodes, {dataset.total_steps} steps")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
