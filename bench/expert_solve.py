@@ -5,7 +5,8 @@ Arms (each an :class:`~twinbody_gym.expert.ExpertPolicy` configuration):
 * ``psi``: the paper's Ψ = 0 as the terminal set of every drop, no library (the problem 0.3.0
   solved; the cascade and the hold after the horizon are today's);
 * ``criterion``: the success criterion with margins as the terminal set, no library;
-* ``library``: the criterion, warm-started from the default plan library (the default expert).
+* ``library``: the criterion, warm-started from the default plan library (the default expert);
+* ``budget``: the same with at most 300 IPOPT iterations per plan (``iteration_budget``).
 
 Drop ``i`` is ``env.reset(seed=i)``: drops 0-99 are the bench drops, 0-199 the report's. For each arm
 and drop: the plan made at the first step (status, whether it meets the success criterion in the
@@ -44,6 +45,7 @@ ARMS = {
     "psi": {"terminal": TerminalSet.exact(), "library": None},
     "criterion": {"terminal": None, "library": None},
     "library": {"terminal": None, "library": "default"},
+    "budget": {"terminal": None, "library": "default", "iteration_budget": 300},
 }
 BENCH_DROPS = 100
 _EXPERTS: dict[str, ExpertPolicy] = {}

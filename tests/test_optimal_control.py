@@ -266,3 +266,14 @@ def test_a_release_within_the_rest_tolerance_counts_as_at_rest():
     env = gym.make("TwinBody-Case1-v0")
     env.reset(options={"velocity": nudged.velocity})
     assert env.unwrapped.drop.at_rest
+
+
+def test_an_iteration_budget_cuts_the_search_of_a_drop_out_of_reach():
+    drop = Drop(height=0.3, posture=np.array([math.pi, 0.0, 0.0, math.pi / 2, 0.0]), target=face_target("back"))
+    sol = LandingOCP(iteration_budget=120).solve(drop)
+    assert sol.status == "infeasible" and np.all(np.isfinite(sol.tau))
+    # No NLP starts once 120 iterations are spent; the one running then may finish (at most 300).
+    spent = np.cumsum([a[2] for a in sol.attempts])
+    assert np.all(spent[:-1] < 120) and sol.iterations <= 120 + 300
+    with pytest.raises(ValueError, match="iteration_budget must be a positive integer or None, got 0"):
+        LandingOCP(iteration_budget=0)

@@ -367,3 +367,12 @@ def test_the_default_training_path_mixes_demonstrations_and_resumes_with_them(tm
     assert train.main(["--resume", str(run), "--timesteps", "450", "--no-progress"]) == 0
     assert (run / demonstrations.DEMO_FILE).stat().st_mtime_ns == solved_at
     assert buffer_of(450).demos.size() == len(demos["reward"])
+
+
+def test_the_best_model_is_chosen_by_success_and_survives_a_resume(short_run: Path) -> None:
+    drops = train.make_eval_env(SACConfig.load(short_run))
+    evaluation = train.LandingEval(drops, drops=drops, best_path=short_run / "eval" / "best_model.zip")
+    assert evaluation.best_success == -1.0  # nothing evaluated yet: the first evaluation is the best
+    evaluation.restore(short_run / "eval")
+    landing = np.load(short_run / "eval" / "landing.npz")
+    assert evaluation.best_success == max(float(np.mean(s)) for s in landing["success"])

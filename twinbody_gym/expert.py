@@ -55,9 +55,11 @@ class ExpertPolicy:
             period, otherwise none, with a warning), a path or a :class:`PlanLibrary` (refused with
             :class:`~twinbody_gym.library.LibraryError` if it does not fit), or ``None``.
         target: the env's target face, to check an explicit library against.
+        iteration_budget: IPOPT iterations a plan may spend (see :class:`LandingOCP`); ``None``: the
+            whole cascade, as long as it takes.
         jit: compile the NLP's dynamics to C (pays from about 20 drops in a process).
         ocp: a ready :class:`LandingOCP` (its compiled NLPs are reused across drops); overrides
-            ``weights``, ``terminal``, ``library`` and ``jit``.
+            ``weights``, ``terminal``, ``library``, ``iteration_budget`` and ``jit``.
     """
 
     def __init__(
@@ -68,6 +70,7 @@ class ExpertPolicy:
         terminal: TerminalSet | None = None,
         library: str | Path | PlanLibrary | None = "default",
         target: str | None = None,
+        iteration_budget: int | None = None,
         jit: bool = False,
         ocp: LandingOCP | None = None,
     ) -> None:
@@ -80,6 +83,7 @@ class ExpertPolicy:
                 control_period=control_period,
                 terminal=terminal,
                 library=self._library(library, target),
+                iteration_budget=iteration_budget,
                 jit=jit,
             )
         self.ocp = ocp
@@ -127,9 +131,12 @@ class ExpertPolicy:
     def _act(self, index: int, obs: Array, episode_start: bool) -> Array:
         t = -obs[Obs.com_speed] / self.params.gravity  # released at rest: v_z = -g t
         last = self._last.get(index)
-        same_step = last is not None and abs(t - last[0]) < 1e-9 and np.array_equal(obs, last[1])
-        new_drop = episode_start or index not in self.plans or last is None
-        new_drop = new_drop or t < last[0] - 1e-9 or (abs(t - last[0]) < 1e-9 and not same_step)
+        if episode_start or last is None or index not in self.plans:
+            new_drop = True
+        elif abs(t - last[0]) < 1e-9:  # the same instant: the same step asked again, or another drop
+            new_drop = not np.array_equal(obs, last[1])
+        else:  # within a drop the time since release only grows
+            new_drop = t < last[0]
         self._last[index] = (t, obs.copy())
         if new_drop:
             self.plans[index] = self._plan(obs, t)

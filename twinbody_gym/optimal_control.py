@@ -276,6 +276,10 @@ class TorqueGuesses(Protocol):
         ...
 
 
+class _BudgetSpentError(Exception):
+    """The drop's iteration budget is spent: the cascade stops."""
+
+
 @dataclass
 class _Problem:
     """One drop's NLP data, shared by the stages."""
@@ -321,6 +325,10 @@ class LandingOCP:
         n_loops: joint-loop initial guesses of the ``"loops"`` stage (0-5).
         retry_residual: the hard problem is started only from soft solutions closer than this to the
             terminal set (rad or rad/s); farther ones cannot be pulled onto it.
+        iteration_budget: IPOPT iterations a drop may spend over the whole cascade (``None``: no
+            limit); once spent, no further NLP is started and the best plan so far is returned. It
+            bounds the time spent on drops that are out of reach (about 5-7 ms per iteration with
+            ``jit``), at the price of the few drops that only a late stage solves.
         jit: compile the dynamics and their derivatives to machine code with the system's C
             compiler (about 5x faster iterations; the first solve of a process pays the compilation,
             so it suits long runs: benchmarks, evaluations).
@@ -339,6 +347,7 @@ class LandingOCP:
         soft_weight: float = 1e4,
         n_loops: int = 5,
         retry_residual: float = math.radians(30.0),
+        iteration_budget: int | None = None,
         jit: bool = False,
     ) -> None:
         self.params = params or TwinBodyParams()
@@ -362,6 +371,9 @@ class LandingOCP:
         self.soft_weight = soft_weight
         self.n_loops = n_loops
         self.retry_residual = retry_residual
+        if iteration_budget is not None and not (isinstance(iteration_budget, int) and iteration_budget > 0):
+            raise ValueError(f"iteration_budget must be a positive integer or None, got {iteration_budget!r}")
+        self.iteration_budget = iteration_budget
         self.jit = jit
         self.dynamics = TwinBodyDynamics(self.params, rk4_substeps=1)
 
@@ -560,14 +572,17 @@ class LandingOCP:
             warm_start = [warm_start.tau]
         p = _Problem(drop, target, terminal, x0, at_rest, zero_momentum, self.horizon(height), list(warm_start or []))
         result = None
-        for name in self.stages:
-            result = getattr(self, f"_stage_{name}")(p)
-            if result is not None:
-                break
+        try:
+            for name in self.stages:
+                result = getattr(self, f"_stage_{name}")(p)
+                if result is not None:
+                    break
+        except _BudgetSpentError:
+            result = None
         if result is None:
-            result = (
-                min(p.softs, key=lambda r: r.residual) if p.softs else self._attempt(p, "soft", True, self._rest(p))
-            )
+            if not p.softs:  # nothing to fall back on yet: one soft plan from rest, budget or not
+                p.softs.append(self._attempt(p, "soft", True, self._rest(p), budgeted=False))
+            result = min(p.softs, key=lambda r: r.residual)
             result.status = "infeasible" if np.all(np.isfinite(result.x)) else "failed"
         result.solve_time = time.perf_counter() - start
         result.attempts = p.attempts
@@ -628,9 +643,18 @@ class LandingOCP:
         return None
 
     def _attempt(
-        self, p: _Problem, stage: str, soft: bool, guess: tuple[Array, Array], rho: float | None = None
+        self,
+        p: _Problem,
+        stage: str,
+        soft: bool,
+        guess: tuple[Array, Array],
+        rho: float | None = None,
+        budgeted: bool = True,
     ) -> Solution:
         """One NLP: soft (status ``"converged"`` or ``""``) or hard (``"optimal"`` if it met the set)."""
+        spent = sum(a[2] for a in p.attempts)
+        if budgeted and self.iteration_budget is not None and spent >= self.iteration_budget:
+            raise _BudgetSpentError
         opti, v = self._nlp(p.n, p.target.yaw_free, soft, p.at_rest, p.zero_momentum, p.terminal)
         opti.set_value(v["rho"], self.soft_weight if rho is None else rho)
         opti.set_value(v["x0"], p.x0)
