@@ -1,6 +1,6 @@
 """The landing report: every chosen policy on the same drops, side by side.
 
-    python evaluate.py                                   # shipped SAC, expert, zero, random; 200 drops
+    python evaluate.py                                   # shipped SAC, expert, BC, zero, random; 200 drops
     python evaluate.py --model runs/X/model.zip --policies sac,zero --episodes 50 --json report.json
     python evaluate.py --plots docs/report                # PNG figures too
 
@@ -123,6 +123,7 @@ def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
         "seed": args.seed,
         "episodes": args.episodes,
         "model": None if sac is None else str(args.model or f"agents/pretrained/{PRETRAINED_MODEL.name}"),
+        "bc_model": None if learned["bc"] is None else str(args.bc_model or "agents/pretrained/bc_TwinBody-v0.pt"),
         "policies": {n: summarize(records[n], expert) for n in names},
         "drops": [r.to_dict() for n in names for r in records[n]],
     }

@@ -1,8 +1,9 @@
 """The expert's flights as a Minari dataset (Farama's standard for offline RL and imitation data).
 
 Each episode is the expert (:class:`~twinbody_gym.expert.ExpertPolicy`, default plan library) flying
-one drop of the plan library in ``TwinBody-v0``: ``env.reset(seed=s)`` with ``s`` a library seed
-(:data:`twinbody_gym.library.LIBRARY_SEED_BASE` and up), so no episode is an evaluation drop. Stored
+one solved drop of the plan library in ``TwinBody-v0``: ``env.reset(seed=s)`` with ``s`` a library
+seed (:data:`twinbody_gym.library.LIBRARY_SEED_BASE` and up), so no episode is an evaluation drop;
+each starts from its own library plan, so the episodes cost a fraction of a second each. Stored
 per step: observations, actions, the env's own rewards, terminations, truncations, and the infos
 that matter (``is_success``, ``orientation_error_deg`` (NaN before touchdown), ``torque_energy``,
 ``max_rate`` (NaN before touchdown)); per episode its seed, so ``env.reset(seed=episode.id...)``
@@ -10,7 +11,7 @@ replays it. The metadata hold the env spec (``dataset.recover_environment()`` wo
 process), author, description, code permalink, the algorithm, and the physical parameters and
 OCP settings the expert planned with.
 
-    python -m agents.dataset build [--episodes 3000] [--id twinbody/TwinBody-v0/expert-v0] [--workers N]
+    python -m agents.dataset build [--episodes 2000] [--id twinbody/TwinBody-v0/expert-v0] [--workers N]
     python -m agents.dataset info [--id ...]
 
 Written atomically: the dataset is made under a temporary root beside Minari's and moved into place
@@ -31,7 +32,7 @@ import gymnasium as gym
 import numpy as np
 
 import twinbody_gym
-from twinbody_gym.library import LIBRARY_SEED_BASE, PlanLibrary
+from twinbody_gym.library import LIBRARY_SEED_BASE, STATUSES, PlanLibrary
 from twinbody_gym.optimal_control import JIT_MIN_SOLVES
 from twinbody_gym.parallel import default_workers, map_chunks, process_expert
 
@@ -88,7 +89,7 @@ def _metadata(env: gym.Env, episodes: int) -> tuple[dict[str, Any], dict[str, st
         "code_permalink": CODE_PERMALINK,
         "description": (
             f"{episodes} landings of the optimal-control expert of twinbody_gym {twinbody_gym.__version__} in "
-            f"{ENV_ID}: drops env.reset(seed=s), s = {LIBRARY_SEED_BASE} + i (the plan library's drops, "
+            f"{ENV_ID}: drops env.reset(seed=s), s = {LIBRARY_SEED_BASE} + i (the plan library's solved drops, "
             "disjoint from every evaluation drop); observations, actions, the env's rewards, terminations "
             "and infos (is_success, orientation_error_deg, torque_energy, max_rate)."
         ),
@@ -113,11 +114,12 @@ def build(dataset_id: str, episodes: int, workers: int | None = None, progress: 
         raise FileExistsError(f"dataset {dataset_id} exists at {final}; pass --overwrite to replace it")
     env = gym.make(ENV_ID)
     library = PlanLibrary.default(env.unwrapped.params, env.unwrapped.dt, "back")
-    if library is None or len(library) < episodes:
-        raise ValueError(
-            f"the default plan library has {0 if library is None else len(library)} drops, fewer than {episodes}"
-        )
-    seeds = sorted(int(s) for s in library.rows["seed"])[:episodes]
+    if library is None:
+        raise ValueError("the default plan library is missing or does not fit TwinBody-v0")
+    solved = library.rows["status"] <= STATUSES.index("feasible")
+    seeds = sorted(int(s) for s in library.rows["seed"][solved])[:episodes]
+    if len(seeds) < episodes:
+        raise ValueError(f"the default plan library has {len(seeds)} solved drops, fewer than {episodes}")
     work = functools.partial(_episodes, len(seeds) >= JIT_MIN_SOLVES)
     data = map_chunks(work, seeds, workers or default_workers(len(seeds)), chunk=10, desc="expert episodes",
                       unit="episode", progress=progress)  # fmt: skip
@@ -190,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     b = sub.add_parser("build")
     b.add_argument("--id", default=DATASET_ID)
-    b.add_argument("--episodes", type=int, default=3000)
+    b.add_argument("--episodes", type=int, default=2000, help="solved library drops to fly (default 2000)")
     b.add_argument("--workers", type=int, default=None)
     b.add_argument("--overwrite", action="store_true")
     b.add_argument("--no-progress", dest="progress", action="store_false")

@@ -13,12 +13,14 @@ and drop: the plan made at the first step (status, whether it meets the success 
 analytic model, the stage that produced it, IPOPT iterations, wall time of that first decision)
 and the landing in MuJoCo (success, first contact).
 
-    python bench/expert_solve.py [--drops 200] [--arms psi,criterion,library] [--workers 2] [--json PATH]
+    python bench/expert_solve.py [--drops 200] [--arms criterion,library,budget] [--workers 2] [--json PATH]
 
 One solve per core (CasADi and IPOPT are single-threaded); each process compiles the dynamics to
 C once, before its timed solves. Last lines: ``expert_plan_time_ratio`` (median plan time of the
-library arm over the psi arm's, same run) and ``expert_landed_fraction`` (landed in MuJoCo among
-the library arm's plans that meet the criterion in the model, bench drops).
+last arm over the first arm's, same run: by default the budget expert over the expert without a
+library) and ``expert_landed_fraction`` (landed in MuJoCo among the last arm's plans that meet the
+criterion in the model, bench drops). The 0.3.0 expert is the same problem as the ``psi`` arm
+with 0.3.0's cascade; its own bench is in git history (``git show 716da85:bench/expert_solve.py``, the 0.3.0 commit).
 """
 
 from __future__ import annotations
@@ -130,7 +132,7 @@ def summarize(records: list[dict], arms: list[str]) -> dict[str, dict]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--drops", type=int, default=200, help="drops 0..N-1 (the first 100 are the bench drops)")
-    parser.add_argument("--arms", default=",".join(ARMS), help=f"comma-separated, of {sorted(ARMS)}")
+    parser.add_argument("--arms", default="criterion,library,budget", help=f"comma-separated, of {sorted(ARMS)}")
     parser.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
     parser.add_argument("--json", type=Path, default=None, help="write every drop's record and the summary here")
     args = parser.parse_args()
@@ -167,8 +169,8 @@ def main() -> None:
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"summary": summary, "records": records}, indent=1))
-    if "psi" in summary and last != "psi":
-        ratio = summary[last]["plan_time_median_s"] / summary["psi"]["plan_time_median_s"]
+    if len(arms) > 1:
+        ratio = summary[last]["plan_time_median_s"] / summary[arms[0]]["plan_time_median_s"]
         print(f"expert_plan_time_ratio: {ratio:.3f}")
     print(f"expert_landed_fraction: {summary[last]['landed_among_criterion_plans']:.3f}")
 

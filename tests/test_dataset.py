@@ -14,7 +14,7 @@ pytest.importorskip("minari")
 
 import agents.dataset as ds
 from agents.bc import BCPolicy, train
-from twinbody_gym.library import LIBRARY_SEED_BASE
+from twinbody_gym.library import DEFAULT_LIBRARY, LIBRARY_SEED_BASE, PlanLibrary
 
 TEST_ID = "twinbody/TwinBody-v0/test-v0"
 
@@ -52,7 +52,9 @@ print(json.dumps({{"seed": seed, "err": max(err), "term": bool(term), "steps": l
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     r = json.loads(out.stdout.strip().splitlines()[-1])
-    assert r["seed"] == LIBRARY_SEED_BASE and r["episodes"] == 3
+    library = PlanLibrary.load(DEFAULT_LIBRARY)
+    solved = library.rows["seed"][library.rows["status"] <= 1]
+    assert r["seed"] == solved.min() >= LIBRARY_SEED_BASE and r["episodes"] == 3  # the first solved library drop
     assert r["err"] < 1e-9 and r["term"] and r["success"] == r["stored"]
     assert r["author"] and "optimal control" in r["algo"] and r["permalink"].startswith("https://")
     assert r["params"] == gym.make("TwinBody-v0").unwrapped.params.tau_max

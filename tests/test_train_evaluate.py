@@ -148,6 +148,7 @@ def test_train_errors_exit_2(tmp_path: Path, short_run: Path, capsys) -> None:
         (["--policies", "sac,cat"], "unknown policy 'cat'"),
         (["--env", "NoSuchEnv-v9", "--policies", "zero"], "unknown env id 'NoSuchEnv-v9'"),
         (["--episodes", "0", "--policies", "zero"], "--episodes must be >= 1"),
+        (["--bc-model", "missing/bc.pt", "--policies", "bc"], "BC model missing/bc.pt does not exist"),
     ],
 )
 def test_evaluate_errors_exit_2(argv: list[str], message: str, capsys) -> None:
