@@ -29,6 +29,8 @@ from agents.sac import PRETRAINED_MODEL
 
 POLICIES = ("sac", "expert", "bc", "zero", "random")
 CASE_ENVS = {1: "TwinBody-Case1-v0", 2: "TwinBody-Case2-v0"}
+#: The report's drops: env.reset(seed=SEED + i), i < DEFAULT_EPISODES (seed 0 by default).
+DEFAULT_EPISODES = 200
 
 
 class UsageError(Exception):
@@ -45,7 +47,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     parser.add_argument("--policies", default=",".join(POLICIES), help=f"comma-separated, from {', '.join(POLICIES)}")
     parser.add_argument("--env", default="TwinBody-v0", help="env id of the drops (default TwinBody-v0)")
-    parser.add_argument("--episodes", type=int, default=200, help="number of drops (default 200)")
+    parser.add_argument(
+        "--episodes", type=int, default=DEFAULT_EPISODES, help=f"number of drops (default {DEFAULT_EPISODES})"
+    )
     parser.add_argument("--seed", type=int, default=0, help="drop i is reset(seed=SEED + i) (default 0)")
     parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the full report here")
     parser.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write PNG figures here")
