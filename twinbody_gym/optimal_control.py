@@ -149,6 +149,11 @@ class TerminalSet:
         return cls(kind="exact", clearance=clearance)
 
     @classmethod
+    def relaxed(cls) -> TerminalSet:
+        """The success criterion with thin margins (9°, 0.9 rad/s, 0.5 mm): the last stage's set."""
+        return cls(max_error_deg=MAX_ORIENTATION_ERROR_DEG - 1, max_rate=0.9 * MAX_RATE, clearance=0.5e-3)
+
+    @classmethod
     def for_target(cls, target: Target) -> TerminalSet:
         """The default: Ψ = 0 for an orientation target (Table I), the criterion for a face target."""
         return cls() if target.yaw_free else cls.exact()
@@ -157,8 +162,8 @@ class TerminalSet:
         return dataclasses.asdict(self)
 
 
-#: From how many solves in one process ``jit=True`` pays: compiling takes about a minute, then each
-#: solve is about 5x faster.
+#: From how many solves in one process ``jit=True`` pays: compiling takes 66 s on the project's
+#: machine (``bench/expert_solve.py`` prints it), then each solve is about 5x faster.
 JIT_MIN_SOLVES = 20
 
 
@@ -250,12 +255,12 @@ class Solution:
 _LENGTH_SCALE = 0.05
 
 #: Compiled RK4 steps, by parameters and model: compiling (with the derivatives IPOPT asks for)
-#: takes about a minute, once per process.
+#: takes 66 s (see JIT_MIN_SOLVES), once per process.
 _JITTED: dict[tuple[TwinBodyParams, str], ca.Function] = {}
 _COMPILED: set[TwinBodyParams] = set()  # parameters whose derivatives are compiled too
 
 #: The stages of :meth:`LandingOCP.solve`, in the order they are tried.
-STAGES = ("warm_start", "library", "soft", "continuation", "loops")
+STAGES = ("warm_start", "library", "soft", "continuation", "loops", "relaxed")
 
 
 def fall_horizon(params: TwinBodyParams, height: float) -> float:
@@ -539,7 +544,9 @@ class LandingOCP:
            from rest, then the hard problem from its solution;
         4. ``continuation``: from the best soft plan so far (or from rest), a 100x stiffer soft
            problem, then the hard problem;
-        5. ``loops``: the soft and then the hard problem from hinge loops inside the hinge ranges.
+        5. ``loops``: the soft and then the hard problem from hinge loops inside the hinge ranges;
+        6. ``relaxed`` (face targets): the hard problem with the criterion's thinnest margins
+           (:meth:`TerminalSet.relaxed`) from the best soft plan so far (or from rest).
 
         If none meets the terminal set, the soft plan closest to it (:attr:`Solution.residual`, which
         counts the clearance) is returned, marked infeasible.
@@ -615,7 +622,27 @@ class LandingOCP:
                 return result
         return None
 
+    def _stage_relaxed(self, p: _Problem) -> Solution | None:
+        if p.terminal.kind != "criterion":
+            return None
+        if not p.softs and self._attempt_soft(p, "relaxed", self._rest(p)) is None:
+            return None
+        best = min(p.softs, key=lambda r: r.residual)
+        if best.residual >= self.retry_residual:
+            return None
+        relaxed = dataclasses.replace(p, terminal=TerminalSet.relaxed())  # shares the attempts and softs
+        result = self._attempt(relaxed, "relaxed", False, self._guess(best, p))
+        return result if result.feasible else None
+
     # ------------------------------------------------------------------ attempts
+    def _attempt_soft(self, p: _Problem, stage: str, guess: tuple[Array, Array], rho: float | None = None):
+        """A soft attempt kept among the drop's soft plans if it converged (else None)."""
+        soft = self._attempt(p, stage, True, guess, rho)
+        if soft.status != "converged":
+            return None
+        p.softs.append(soft)
+        return soft
+
     def _hard_from_torques(self, p: _Problem, stage: str, torques: list[Array]) -> Solution | None:
         for tau in torques:
             if len(tau) != p.n:
@@ -628,11 +655,8 @@ class LandingOCP:
     def _soft_then_hard(
         self, p: _Problem, stage: str, guess: tuple[Array, Array], rho: float | None = None
     ) -> Solution | None:
-        soft = self._attempt(p, stage, True, guess, rho)
-        if soft.status != "converged":
-            return None
-        p.softs.append(soft)
-        if soft.residual >= self.retry_residual:
+        soft = self._attempt_soft(p, stage, guess, rho)
+        if soft is None or soft.residual >= self.retry_residual:
             return None
         hard = self._attempt(p, stage, False, self._guess(soft, p))
         if hard.feasible:
