@@ -360,6 +360,10 @@ def test_targets_and_drops_compare_by_value():
     assert d1 == d2 and hash(d1) == hash(d2) and len({d1, d2}) == 1
     env.reset(seed=8)
     assert env.drop != d1
+    signed = type(d1)(d1.height, np.where(d1.posture == 0, -0.0, d1.posture), target=d1.target)
+    zero = type(d1)(d1.height, np.zeros(5), target=d1.target)
+    negative_zero = type(d1)(d1.height, -np.zeros(5), target=d1.target)
+    assert signed == d1 and zero == negative_zero and hash(zero) == hash(negative_zero)
 
 
 def test_first_contact_on_face_is_in_the_landing_info():

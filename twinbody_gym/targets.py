@@ -58,7 +58,7 @@ class Target:
         return self.name == other.name and self.face == other.face and np.array_equal(self.R, other.R)
 
     def __hash__(self) -> int:
-        return hash((self.name, self.face, np.asarray(self.R, dtype=float).tobytes()))
+        return hash((self.name, self.face, (np.asarray(self.R, dtype=float) + 0.0).tobytes()))  # + 0.0: -0.0 == 0.0
 
     @property
     def yaw_free(self) -> bool:
