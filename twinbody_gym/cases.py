@@ -53,7 +53,9 @@ class Drop:
         )
 
     def __hash__(self) -> int:
-        arrays = ((np.asarray(a, dtype=float) + 0.0).tobytes() for a in (self.posture, self.velocity))  # + 0.0: -0.0 == 0.0
+        arrays = (
+            (np.asarray(a, dtype=float) + 0.0).tobytes() for a in (self.posture, self.velocity)
+        )  # + 0.0: -0.0 == 0.0
         return hash((self.height, self.target, *arrays))
 
     @property

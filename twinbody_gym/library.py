@@ -426,8 +426,8 @@ def build(
     """Build or extend the library at ``out`` to the drops ``LIBRARY_SEED_BASE + [0, drops)``.
 
     Drops are solved in batches of ``batch`` seeds; every drop of a batch starts from the library
-    of the earlier batches (so the result does not depend on the number of workers). Each finished
-    chunk is appended to ``out.journal`` at once, and ``out`` is rewritten (atomically) at the end
+    of the earlier batches (so the result does not depend on the number of workers). Each solved
+    drop is appended to ``out.journal`` at once, and ``out`` is rewritten (atomically) at the end
     of each batch: an interrupted build, run again, resumes where it stopped and loses no solved drop.
     """
     import gymnasium as gym
@@ -449,12 +449,14 @@ def build(
     else:
         library = PlanLibrary.empty(header)
     journal = _journal_path(out)
-    library.add([e for e in _read_journal(journal) if int(e["seed"]) not in set(library.rows["seed"].tolist())])
+    known = set(library.rows["seed"].tolist())
+    library.add([e for e in _read_journal(journal) if int(e["seed"]) not in known])
     done = set(library.rows["seed"].tolist())
     seeds = [LIBRARY_SEED_BASE + i for i in range(drops)]
     todo = [s for s in seeds if s not in done]
     workers = workers or default_workers(len(todo))
     bar = tqdm(total=len(seeds), initial=len(seeds) - len(todo), desc="plan library", unit="drop", disable=not progress)
+    solved = int(np.sum(library.rows["status"] <= STATUSES.index("feasible")))
     # One pool for the whole build: each process compiles its NLPs once.
     with bar, process_pool(workers) if workers > 1 else contextlib.nullcontext() as pool:
         for b0 in range(0, drops, batch):
@@ -466,12 +468,17 @@ def build(
                 library.save(out)  # the earlier batches, which this batch's workers start from
             journal.unlink(missing_ok=True)
             work = functools.partial(_solve_seeds, env_id, str(out), batch_start, jit)
-            # One drop per task: an interruption loses only the drops being solved at that moment.
-            for done_seeds, rows in iter_chunks(work, part, workers, 1, pool):
-                _append_journal(journal, rows)
-                library.add(rows)
-                bar.update(len(done_seeds))
-                bar.set_postfix(solved=f"{int(np.sum(library.rows['status'] <= 1))}/{len(library)}")
+            new: list[dict[str, Any]] = []
+            try:
+                # One drop per task, journalled at once: an interruption loses only the drops being solved.
+                for done_seeds, rows in iter_chunks(work, part, workers, 1, pool):
+                    _append_journal(journal, rows)
+                    new += rows
+                    solved += sum(r["status"] <= STATUSES.index("feasible") for r in rows)
+                    bar.update(len(done_seeds))
+                    bar.set_postfix(solved=f"{solved}/{len(library) + len(new)}")
+            finally:
+                library.add(new)  # once per batch: the file is rewritten from it
         library.save(out)
         journal.unlink(missing_ok=True)
     return library
