@@ -170,7 +170,7 @@ class TwinBodyDynamics:
         theta_dot = ca.SX.sym("theta_dot", 2)
         tau = ca.SX.sym("tau", NU)
         A = self._connection(M)
-        M_red = M[3:5, 3:5] + M[3:5, 0:3] @ A
+        M_red = self._locked_inertia(M)
         L_red = 0.5 * ca.dot(theta_dot, M_red @ theta_dot)
         rhs = (
             tau
@@ -187,6 +187,16 @@ class TwinBodyDynamics:
     @staticmethod
     def _connection(M: ca.SX) -> ca.SX:
         return -ca.solve(M[0:3, 0:3], M[0:3, 3:5])
+
+    @classmethod
+    def _locked_inertia(cls, M: ca.SX) -> ca.SX:
+        return M[3:5, 3:5] + M[3:5, 0:3] @ cls._connection(M)
+
+    @cached_property
+    def locked_inertia(self) -> ca.Function:
+        """``M̃(θR)`` (2×2, kg·m²): the hinges' inertia at zero angular momentum, ``θ̈R = M̃⁻¹ τ + …``."""
+        s = self._symbols
+        return ca.Function("M_locked", [s["theta"]], [self._locked_inertia(s["M"])], ["theta_R"], ["M_locked"])
 
     @cached_property
     def connection(self) -> ca.Function:

@@ -92,12 +92,13 @@ class ExpertPolicy:
         self._last: dict[int, tuple[float, Array]] = {}
 
     def _library(self, library: str | Path | PlanLibrary | None, target: str | None) -> PlanLibrary | None:
-        if isinstance(library, str) and library == "default":
-            return PlanLibrary.default(self.params, self.control_period, target)
-        if library is None or isinstance(library, PlanLibrary):
-            if library is not None:
-                library.check(self.params, self.control_period, target)
+        if library is None:
+            return None
+        if isinstance(library, PlanLibrary):
+            library.check(self.params, self.control_period, target)
             return library
+        if library == "default":
+            return PlanLibrary.default(self.params, self.control_period, target)
         return PlanLibrary.load(library, self.params, self.control_period, target)
 
     @classmethod
@@ -151,9 +152,7 @@ class ExpertPolicy:
         """Torques that stop the hinges within one control period (the locked-momentum inertia
         ``M̃`` times the rate change, Eq. 11 without the small rate-squared terms)."""
         theta_R, theta_R_dot = obs[Obs.theta_R], obs[Obs.theta_R_dot]
-        M = np.asarray(self.model.mass_matrix(theta_R))
-        M_locked = M[3:5, 3:5] - M[3:5, 0:3] @ np.linalg.solve(M[0:3, 0:3], M[0:3, 3:5])
-        tau = -M_locked @ theta_R_dot / self.control_period
+        tau = -np.asarray(self.model.locked_inertia(theta_R)) @ theta_R_dot / self.control_period
         return np.clip(tau / self.params.tau_max, -1.0, 1.0)
 
     @staticmethod

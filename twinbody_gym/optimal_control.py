@@ -306,6 +306,11 @@ class _Problem:
         return len(self.dts)
 
     @property
+    def best_soft(self) -> Solution | None:
+        """The soft plan closest to the terminal set so far (its residual counts the clearance)."""
+        return min(self.softs, key=lambda r: r.residual) if self.softs else None
+
+    @property
     def tgt(self) -> Array:
         t = self.target
         return np.r_[t.face_normal, 0.0] if t.yaw_free else posture.matrix_to_quat(t.R)
@@ -590,7 +595,7 @@ class LandingOCP:
         if result is None:
             if not p.softs:  # nothing to fall back on yet: one soft plan from rest, budget or not
                 p.softs.append(self._attempt(p, "soft", True, self._rest(p), budgeted=False))
-            result = min(p.softs, key=lambda r: r.residual)
+            result = p.best_soft
             result.status = "infeasible" if np.all(np.isfinite(result.x)) else "failed"
         result.solve_time = time.perf_counter() - start
         result.attempts = p.attempts
@@ -610,7 +615,7 @@ class LandingOCP:
         return self._soft_then_hard(p, "soft", self._rest(p))
 
     def _stage_continuation(self, p: _Problem) -> Solution | None:
-        best = min(p.softs, key=lambda r: r.residual) if p.softs else None
+        best = p.best_soft
         if best is not None and best.residual >= self.retry_residual:
             return None
         guess = self._rest(p) if best is None else self._guess(best, p)
@@ -628,7 +633,7 @@ class LandingOCP:
             return None
         if not p.softs and self._attempt_soft(p, "relaxed", self._rest(p)) is None:
             return None
-        best = min(p.softs, key=lambda r: r.residual)
+        best = p.best_soft
         if best.residual >= self.retry_residual:
             return None
         relaxed = dataclasses.replace(p, terminal=TerminalSet.relaxed())  # shares the attempts and softs
@@ -771,10 +776,10 @@ class LandingOCP:
             X.append(z)
             if k == len(t) - 1:
                 break
-            # θ̈ = a0 + B τ (linear in τ): τ = B⁻¹(θ̈_path - a0).
+            # θ̈ = a0 + M̃⁻¹ τ (linear in τ): τ = M̃ (θ̈_path - a0).
             a0 = np.asarray(f(z, np.zeros(2))).ravel()[6:8]
-            B = np.column_stack([np.asarray(f(z, e)).ravel()[6:8] - a0 for e in np.eye(2)])
-            U.append(np.clip(np.linalg.solve(B, accel[k] - a0) / self.params.tau_max, -1.0, 1.0))
+            tau = np.asarray(self.dynamics.locked_inertia(path[k])) @ (accel[k] - a0)
+            U.append(np.clip(tau / self.params.tau_max, -1.0, 1.0))
             omega = np.asarray(self.dynamics.connection(path[k])) @ rates[k]
             quat = posture.matrix_to_quat(
                 posture.quat_to_matrix(quat) @ posture.rotation_from_vector(omega * (t[k + 1] - t[k]))
