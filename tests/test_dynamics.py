@@ -91,3 +91,30 @@ def test_zero_torque_from_rest_stays_at_rest():
     x0 = dyn.state_from_posture(np.radians([10, 20, 30, 40, 50]))
     xs = dyn.simulate(x0, np.zeros((50, 2)), 0.01)
     np.testing.assert_allclose(xs[-1], x0, atol=1e-15)
+
+
+def test_step_jacobians_agree_with_finite_differences() -> None:
+    """The exact (automatic-differentiation) linearisation the expert's LQR uses, against central
+    differences of the RK4 step in the same error coordinates."""
+    dyn = TwinBodyDynamics()
+    rng = np.random.default_rng(4)
+    x = np.r_[posture.matrix_to_quat(posture.euler123_to_matrix(rng.uniform(-1, 1, 3))), 0.5, -0.8, rng.normal(0, 2, 5)]
+    tau, h, eps = rng.uniform(-1, 1, 2) * dyn.params.tau_max, 0.01, 1e-6
+    A, B = (np.asarray(m) for m in dyn.step_jacobians(x, tau, h))
+
+    def error(dx: np.ndarray, du: np.ndarray) -> np.ndarray:
+        xp = x.copy()
+        xp[0:4] = posture.matrix_to_quat(posture.quat_to_matrix(x[0:4]) @ posture.rotation_from_vector(dx[0:3]))
+        xp[4:] += dx[3:]
+        xn, x0 = (np.asarray(dyn.step(s, tau + d, h)).ravel() for s, d in ((xp, du), (x, np.zeros(2))))
+        R0, Rn = posture.quat_to_matrix(x0[0:4]), posture.quat_to_matrix(xn[0:4])
+        return np.r_[posture.rotation_vector(R0.T @ Rn), xn[4:] - x0[4:]]
+
+    z10, z2 = np.zeros(10), np.zeros(2)
+    A_fd = np.column_stack([(error(e * eps, z2) - error(-e * eps, z2)) / (2 * eps) for e in np.eye(10)])
+    B_fd = np.column_stack(
+        [(error(z10, e * eps * 1e-3) - error(z10, -e * eps * 1e-3)) / (2e-3 * eps) for e in np.eye(2)]
+    )
+    np.testing.assert_allclose(A, A_fd, atol=1e-7)
+    np.testing.assert_allclose(B, B_fd, rtol=1e-6, atol=1e-7 * np.abs(B_fd).max())
+    assert np.abs(A - np.eye(10)).max() > 1e-3 and np.abs(B).max() > 0  # not a trivial map

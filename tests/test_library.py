@@ -17,7 +17,7 @@ from twinbody_gym.cases import Drop, random_drop
 from twinbody_gym.dynamics import TwinBodyDynamics
 from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.library import DEFAULT_LIBRARY, LIBRARY_SEED_BASE, LibraryError, PlanLibrary, gravity_in_L
-from twinbody_gym.optimal_control import LandingOCP, Solution
+from twinbody_gym.optimal_control import LandingOCP, Solution, TerminalSet
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.targets import face_target
 
@@ -294,3 +294,25 @@ def test_gravity_in_L_is_a_unit_vector_that_ignores_yaw() -> None:
     turned = posture.matrix_to_euler123(posture.rot_z(1.234) @ R)
     np.testing.assert_allclose(gravity_in_L(theta_L), gravity_in_L(turned), atol=1e-12)
     assert math.isclose(np.linalg.norm(gravity_in_L(theta_L)), 1.0)
+
+
+def test_a_drop_the_library_holds_is_served_from_it_without_a_solve() -> None:
+    env = gym.make("TwinBody-v0")
+    expert = ExpertPolicy.for_env(env)
+    library, ocp = expert.ocp.library, expert.ocp
+    i = int(library._usable[0])
+    env.reset(seed=int(library.rows["seed"][i]))
+    drop = env.unwrapped.drop
+    plan = ocp.solve(drop)
+    assert plan.message.startswith("stored in the plan library") and plan.attempts == [] and plan.iterations == 0
+    np.testing.assert_array_equal(plan.tau, library.rows["tau"][i, : len(plan.tau)])
+    assert plan.feasible and plan.meets_criterion and plan.drop == drop
+    # Another drop (1 mm higher), or the same drop under other OCP settings: not served, solved.
+    higher = Drop(drop.height + 1e-3, drop.posture, target=drop.target)
+    assert library.stored(higher, ocp.settings(drop.target), ocp.horizon(higher.height), plan.terminal) is None
+    relaxed = LandingOCP(
+        expert.params, control_period=env.unwrapped.dt, terminal=TerminalSet.relaxed(), library=library,
+        stages=("library",),
+    )  # fmt: skip
+    solved = relaxed.solve(drop)
+    assert solved.attempts and solved.attempts[0][:2] == ("library", "hard") and solved.feasible

@@ -214,6 +214,29 @@ class TwinBodyDynamics:
         """The RK4 step of :attr:`f_zero_momentum`."""
         return self._rk4(self.f_zero_momentum, NZ, "step0")
 
+    @cached_property
+    def step_jacobians(self) -> ca.Function:
+        """``(A, B)`` of :attr:`step` in error coordinates, exact (CasADi's automatic differentiation).
+
+        The error of a state from a reference is ``δx = [δθ_L, δθR, δω_L, δθ̇R]`` (10): the rotation
+        vector of ``R_ref^T R`` (L frame, rad), then the hinge angles, the L-body rates and the hinge
+        rates minus the reference's. Linearised about ``(x, τ)``: ``δx' = A δx + B δτ`` over one
+        step of ``dt`` (``B`` per N·m). The expert's time-varying LQR uses it along its plans.
+        """
+        x, tau, dt = ca.SX.sym("x", NX), ca.SX.sym("tau", NU), ca.SX.sym("dt")
+        dx, du = ca.SX.sym("dx", NX - 1), ca.SX.sym("du", NU)
+        # A small rotation vector v as the quaternion [1, v/2]: first-order exact, which is all a
+        # Jacobian at v = 0 sees.
+        q = quat_multiply(x[0:4], ca.vertcat(1, dx[0:3] / 2))
+        x_next = self.step(ca.vertcat(q, x[4:NX] + dx[3:]), tau + du, dt)
+        nominal = self.step(x, tau, dt)
+        q_nom, q_next = nominal[0:4] / ca.norm_2(nominal[0:4]), x_next[0:4] / ca.norm_2(x_next[0:4])
+        q_err = quat_multiply(ca.vertcat(q_nom[0], -q_nom[1:4]), q_next)
+        error = ca.vertcat(2 * q_err[1:4], x_next[4:NX] - nominal[4:NX])  # log map near the identity
+        at_reference = (ca.vertcat(dx, du), ca.DM.zeros(NX - 1 + NU))
+        A, B = (ca.substitute(ca.jacobian(error, v), *at_reference) for v in (dx, du))
+        return ca.Function("step_jacobians", [x, tau, dt], [A, B], ["x", "tau", "dt"], ["A", "B"])
+
     def _rk4(self, f: ca.Function, n: int, name: str) -> ca.Function:
         x = ca.SX.sym("x", n)
         tau = ca.SX.sym("tau", NU)

@@ -206,8 +206,10 @@ class ExpertPolicy:
 
     def _lqr_gains(self, x_ref: Array, u_ref: Array) -> Array:
         """Backward Riccati recursion of the error dynamics linearised along the reference."""
-        n, h = len(u_ref), self.control_period
-        A, B = zip(*(self._linearise(x_ref[k], u_ref[k], h) for k in range(n)))
+        n, h, tau_max = len(u_ref), self.control_period, self.params.tau_max
+        A, B = self.model.step_jacobians.map(n)(x_ref[:-1].T, (u_ref * tau_max).T, h)
+        A = np.asarray(A).reshape(10, n, 10).transpose(1, 0, 2)  # the map puts step k in columns 10k..10k+9
+        B = np.asarray(B).reshape(10, n, 2).transpose(1, 0, 2) * tau_max  # per normalised torque
         # Weights in the error coordinates [δθ_L (rad), δθR (rad), δω_L (rad/s), δθ̇R (rad/s)].
         Q = np.diag([1.0] * 3 + [0.1] * 2 + [0.1] * 3 + [0.1] * 2)
         Q_f = np.diag([1e3] * 3 + [10.0] * 2 + [1e2] * 3 + [1e2] * 2)
@@ -221,36 +223,3 @@ class ExpertPolicy:
             P = Q + Ak.T @ P @ (Ak - Bk @ K)
             P = 0.5 * (P + P.T)
         return gains
-
-    def _linearise(self, x: Array, u: Array, h: float) -> tuple[Array, Array]:
-        """Finite-difference Jacobians of one control period in the error coordinates."""
-        tau_max = self.params.tau_max
-        step = self.model.step
-
-        def advance(dx: Array, du: Array) -> Array:
-            xp = x.copy()
-            xp[0:4] = posture.matrix_to_quat(posture.quat_to_matrix(x[0:4]) @ posture.rotation_from_vector(dx[0:3]))
-            xp[4:6] += dx[3:5]
-            xp[6:11] += dx[5:10]
-            return np.asarray(step(xp, (u + du) * tau_max, h)).ravel()
-
-        nominal = advance(np.zeros(10), np.zeros(2))
-        R_nom = posture.quat_to_matrix(nominal[0:4])
-
-        def error(xn: Array) -> Array:
-            return np.r_[posture.rotation_vector(R_nom.T @ posture.quat_to_matrix(xn[0:4])), xn[4:11] - nominal[4:11]]
-
-        eps = 1e-6
-        A = np.column_stack(
-            [
-                (error(advance(e * eps, np.zeros(2))) - error(advance(-e * eps, np.zeros(2)))) / (2 * eps)
-                for e in np.eye(10)
-            ]
-        )
-        B = np.column_stack(
-            [
-                (error(advance(np.zeros(10), e * eps)) - error(advance(np.zeros(10), -e * eps))) / (2 * eps)
-                for e in np.eye(2)
-            ]
-        )
-        return A, B

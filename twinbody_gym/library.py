@@ -54,7 +54,7 @@ import numpy as np
 
 from twinbody_gym import __version__, posture
 from twinbody_gym.cases import Drop
-from twinbody_gym.optimal_control import STAGES, LandingOCP, Solution
+from twinbody_gym.optimal_control import STAGES, LandingOCP, Solution, TerminalSet
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.posture import Array
 from twinbody_gym.targets import face_target
@@ -295,6 +295,43 @@ class PlanLibrary:
                 if i not in best or d[j] < best[i].distance:
                     best[i] = Neighbour(i, mirrored, float(d[j]))
         return sorted(best.values(), key=lambda nb: nb.distance)[: k or self.k]
+
+    def stored(self, drop: Drop, settings: dict[str, Any], dts: Array, terminal: TerminalSet) -> Solution | None:
+        """The library's own solved plan of ``drop`` if it holds that very drop, solved with these OCP
+        ``settings`` on the intervals ``dts``; else None. A library is then a cache of solutions:
+        the expert flies a library drop without solving it again."""
+        if not self.applies_to(drop) or len(self._usable) == 0:
+            return None
+        if not _same(self.header["ocp"], json.loads(json.dumps(settings))):
+            return None
+        r, idx = self.rows, self._usable
+        same = (
+            np.all(np.abs(r["gravity_L"][idx] - gravity_in_L(drop.posture[:3])) < 1e-9, axis=1)
+            & np.all(np.abs(r["posture"][idx, 3:5] - drop.posture[3:5]) < 1e-9, axis=1)
+            & (np.abs(r["height"][idx] - drop.height) < 1e-9)
+            & (r["n"][idx] == len(dts))
+        )
+        if not same.any():
+            return None
+        i = int(idx[np.argmax(same)])
+        n = len(dts)
+        return Solution(
+            status=STATUSES[int(r["status"][i])],
+            t=np.r_[0.0, np.cumsum(dts)],
+            x=r["x"][i, : n + 1].astype(float),
+            tau=r["tau"][i, :n].astype(float),
+            orientation_error_deg=float(r["orientation_error_deg"][i]),
+            max_final_rate=float(r["max_final_rate"][i]),
+            clearance=float(r["clearance"][i]),
+            energy=float(r["energy"][i]),
+            cost=math.nan,
+            solve_time=0.0,
+            iterations=0,
+            message=f"stored in the plan library (seed {int(r['seed'][i])})",
+            terminal=terminal,
+            stage=STAGES[int(r["stage"][i])] if 0 <= r["stage"][i] < len(STAGES) else "",
+            drop=drop,
+        )
 
     def torques(self, neighbour: Neighbour, dts: Array) -> Array:
         """The neighbour's torques (N·m) stretched to the intervals ``dts`` (s) of a new horizon, and

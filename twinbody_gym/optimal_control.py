@@ -17,7 +17,8 @@ success criterion asks, with margins (the face within 5° of down, every rate wi
 the R-body 1 mm above the L-body's lowest point in the world frame): a landing needs no more, and
 far more drops can reach it (``docs/paper-reading.md`` section 3).
 
-Cascade (:data:`STAGES`). A drop is tried from a given warm start, then from the plan library's
+Cascade (:data:`STAGES`). A drop the plan library holds is served from it, solved with the same
+settings (the same plan, no solve). Any other drop is tried from a given warm start, then from the plan library's
 neighbours, then by the soft problem (the terminal residuals as a penalty) from rest, a stiffer
 soft problem (continuation) and hinge loops inside the hinge ranges, each followed by the hard
 problem, and last the hard problem with the criterion's thinnest margins; it stops at the first
@@ -52,7 +53,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Protocol
+from typing import Any, Protocol
 
 import casadi as ca
 import numpy as np
@@ -275,7 +276,12 @@ def horizon_steps(params: TwinBodyParams, height: float, control_period: float) 
 
 
 class TorqueGuesses(Protocol):
-    """What the ``"library"`` stage needs: torque sequences worth starting a drop from."""
+    """What a library gives the solver: its own plan of a drop it holds, and for others torque
+    sequences worth starting from (the ``"library"`` stage)."""
+
+    def stored(self, drop: Drop, settings: dict[str, Any], dts: Array, terminal: TerminalSet) -> Solution | None:
+        """The plan of this very drop, solved with these settings on the intervals ``dts``, if held."""
+        ...
 
     def guesses(self, drop: Drop, dts: Array) -> list[Array]:
         """Torque sequences (N·m), each of shape ``(len(dts), 2)``, for the intervals ``dts`` (s)."""
@@ -581,9 +587,15 @@ class LandingOCP:
         if at_rest:
             x0 = np.r_[x0[0:6], x0[9:11]]
         terminal = self.terminal or TerminalSet.for_target(target)
+        dts = self.horizon(height)
+        if drop is not None and self.library is not None and warm_start is None:
+            stored = self.library.stored(drop, self.settings(target), dts, terminal)
+            if stored is not None:
+                stored.solve_time = time.perf_counter() - start
+                return stored
         if isinstance(warm_start, Solution):
             warm_start = [warm_start.tau]
-        p = _Problem(drop, target, terminal, x0, at_rest, zero_momentum, self.horizon(height), list(warm_start or []))
+        p = _Problem(drop, target, terminal, x0, at_rest, zero_momentum, dts, list(warm_start or []))
         result = None
         try:
             for name in self.stages:

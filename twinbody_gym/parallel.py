@@ -22,15 +22,15 @@ T = TypeVar("T")
 _EXPERTS: dict[tuple, Any] = {}
 
 
-def process_expert(env: Any, jit: bool) -> Any:
+def process_expert(env: Any, jit: bool, library: str = "default") -> Any:
     """This process's :class:`~twinbody_gym.expert.ExpertPolicy` for ``env``'s physics and control
-    period (with the default plan library where it fits)."""
+    period, with the plan ``library`` (a path, or the default library where it fits)."""
     from twinbody_gym.expert import ExpertPolicy
 
     base = env.unwrapped
-    key = (base.params, base.dt, jit)
+    key = (base.params, base.dt, jit, library)
     if key not in _EXPERTS:
-        _EXPERTS[key] = ExpertPolicy.for_env(env, jit=jit)
+        _EXPERTS[key] = ExpertPolicy.for_env(env, jit=jit, library=library)
     return _EXPERTS[key]
 
 
