@@ -47,6 +47,7 @@ library: setup
 bench: setup
 	$(PY) bench/env_speed.py
 	$(PY) bench/expert_solve.py --json bench/results/expert_solve.json
+	$(PY) bench/sac_speed.py --json bench/results/sac_speed.json
 
 clean:
 	rm -rf $(VENV) build *.egg-info

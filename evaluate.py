@@ -73,13 +73,18 @@ def check_args(args: argparse.Namespace) -> list[str]:
 
 
 def load_sac(path: Path | None):
-    from stable_baselines3 import SAC
+    """The learned policy: SAC, or the algorithm its run's configuration names (TQC, CrossQ), read
+    from ``config.json`` of its run folder or the ``.config.json`` beside it."""
+    from agents.models import load_model
+    from agents.sac import CONFIG_FILE, SACConfig
 
     path = PRETRAINED_MODEL if path is None else path
     if not path.is_file():
         raise UsageError(f"model file not found: {path}")
     try:
-        return SAC.load(path, device="cpu")
+        configs = [path.with_suffix(".config.json"), path.parent / CONFIG_FILE, path.parent.parent / CONFIG_FILE]
+        config = next((SACConfig.read(c) for c in configs if c.is_file()), SACConfig())
+        return load_model(config, path, device="cpu")
     except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError, OSError) as err:
         raise UsageError(f"cannot read model file {path}: {type(err).__name__}: {err}") from None
 

@@ -1,8 +1,12 @@
-"""Train SAC (stable-baselines3) on a twinbody_gym env.
+"""Train SAC (stable-baselines3; or sb3-contrib's TQC or CrossQ, ``SACConfig.algo``) on a twinbody_gym env.
 
     python train.py                          # the default configuration (agents/sac.py: SACConfig)
     python train.py --timesteps 50000 --seed 1 --out runs/try
     python train.py --resume runs/try        # continue from its last checkpoint, replay buffer included
+
+Before the first update the replay buffer takes the expert's flights of the plan library's drops
+(``--demo-library FILE``, default the shipped library; ``--demo-solve`` solves ``--demo-drops``
+new drops instead): seconds, not minutes, since a library drop is flown from its stored plan.
 
 The run folder holds ``config.json`` (the exact configuration), ``demos.npz`` (the expert's
 transitions), ``checkpoints/`` (a model every ``checkpoint_freq`` steps and the newest replay
@@ -24,13 +28,14 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.monitor import Monitor
 
-from agents.demonstrations import DemoReplayBuffer, add_to_buffer, load_or_collect
+from agents.demonstrations import load_or_collect
 from agents.evaluation import run_policy, summarize
+from agents.models import load_model, make_model, pretrain_actor
+from agents.replay import DemoReplayBuffer, add_to_buffer
 from agents.sac import FixedDrops, SACConfig, eval_seeds, make_training_env
 
 CHECKPOINT_PREFIX = "sac"
@@ -168,6 +173,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--demo-drops", type=int, default=None, help=f"expert drops put in the replay buffer ({defaults.demo_drops})"
     )
+    parser.add_argument(
+        "--demo-library",
+        default=None,
+        metavar="FILE",
+        help="plan library the demonstrations come from (default: the shipped one)",
+    )
+    parser.add_argument(
+        "--demo-solve", action="store_true", help="solve --demo-drops new drops instead of flying library plans"
+    )
     parser.add_argument("--config", type=Path, default=None, help="start from this config.json instead of the defaults")
     parser.add_argument("--out", type=Path, default=None, help="run folder (default a fresh one under runs/)")
     parser.add_argument("--resume", type=Path, default=None, metavar="DIR", help="continue the run in DIR")
@@ -184,6 +198,8 @@ def build_config(args: argparse.Namespace) -> SACConfig:
         "eval_freq": args.eval_freq,
         "eval_episodes": args.eval_episodes,
         "demo_drops": args.demo_drops,
+        "demo_library": args.demo_library,
+        "demo_solve": args.demo_solve or None,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if args.resume is None:
@@ -218,7 +234,7 @@ def train(config: SACConfig, run_dir: Path, resume: bool, progress: bool = True)
         monitor_kwargs={"info_keywords": ("is_success",)},
     )
     if resume:
-        model = SAC.load(checkpoint, env=env, tensorboard_log=str(run_dir / "tb"))
+        model = load_model(config, checkpoint, env=env, tensorboard_log=str(run_dir / "tb"))
         if buffer is not None:
             model.load_replay_buffer(buffer)
         print(f"resuming {run_dir} at step {model.num_timesteps} (replay buffer: {buffer or 'none, starts empty'})")
@@ -229,26 +245,23 @@ def train(config: SACConfig, run_dir: Path, resume: bool, progress: bool = True)
             if symmetric
             else {}
         )
-        model = SAC(
-            "MlpPolicy",
-            env,
-            seed=config.seed,
-            tensorboard_log=str(run_dir / "tb"),
-            **config.sac_kwargs(),
-            **buffer_args,
-        )
+        model = make_model(config, env, tensorboard_log=str(run_dir / "tb"), **buffer_args)
         if config.demo_drops:
             try:
                 demos = load_or_collect(config, run_dir, progress)
-            except ValueError as err:
+            except (ValueError, OSError) as err:
                 print(f"train.py: error: {err}", file=sys.stderr)
                 return 2
             demo_seconds = float(demos.get("seconds", 0.0))
             buffer = model.replay_buffer
             added = buffer.set_demonstrations(demos) if symmetric else add_to_buffer(buffer, demos)
-            print(
-                f"replay buffer seeded with {added} expert transitions ({int(demos['success'].sum())} successful landings)"
-            )
+            landings = int(demos["success"].sum())
+            print(f"replay buffer seeded with {added} expert transitions ({landings} successful landings)")
+            if config.bc_epochs:
+                started = time.time()
+                losses = pretrain_actor(model, demos, config.bc_epochs)
+                demo_seconds += time.time() - started
+                print(f"actor cloned from the demonstrations: {config.bc_epochs} epochs, loss {losses[-1]:.4f}")
     remaining = config.total_timesteps - model.num_timesteps
     if remaining <= 0:
         print(
@@ -313,7 +326,7 @@ def train(config: SACConfig, run_dir: Path, resume: bool, progress: bool = True)
     return 0
 
 
-def final_evaluation(model: SAC, config: SACConfig) -> dict:
+def final_evaluation(model, config: SACConfig) -> dict:
     """The final model on the evaluation drops, in the run's own env."""
     env = gym.make(config.env_id, **config.env_kwargs)
     return summarize(run_policy(env, model, eval_seeds(config), name="sac", progress=False))

@@ -1,26 +1,29 @@
-"""Expert landings as SAC training data: transitions of the optimal-control expert in the replay buffer.
+"""Expert landings as training data: the optimal-control expert's transitions for the replay buffer.
 
 Random shape changes almost never turn the falling device onto its face, so SAC alone meets few
-successful landings to learn from. ``train.py`` first runs the expert
-(:class:`~twinbody_gym.expert.ExpertPolicy`) on ``demo_drops`` drops of the training env (seeds
-``demo_seed + i``, disjoint from training and evaluation drops) and adds every transition,
-with the training reward, to the replay buffer before SAC's first update. The transitions are
-saved in the run folder (``demos.npz``) so that a resumed run does not solve them again.
+successful landings to learn from. Before SAC's first update ``train.py`` puts expert flights in
+the replay buffer, with the training reward. They come from a plan library
+(:mod:`twinbody_gym.library`; the shipped one by default): the expert
+(:class:`~twinbody_gym.expert.ExpertPolicy`) flies the solved drops among the library's first
+``demo_drops``, each from its stored plan (no solve: about 35 ms a drop on one core). With
+``demo_solve`` it solves ``demo_drops`` new drops instead (seeds ``demo_seed + i``, disjoint from
+training and evaluation drops; seconds each). The transitions are saved in the run folder
+(``demos.npz``) so that a resumed run does not collect them again.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
-import torch as th
-from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
 from agents.sac import SACConfig, make_training_env
+from twinbody_gym.library import DEFAULT_LIBRARY, STATUSES, LibraryError, PlanLibrary
 from twinbody_gym.optimal_control import JIT_MIN_SOLVES
 from twinbody_gym.parallel import default_workers, map_chunks, process_expert
 
@@ -28,10 +31,31 @@ DEMO_FILE = "demos.npz"
 _FIELDS = ("obs", "next_obs", "action", "reward", "done", "success")
 
 
-def _expert_episodes(config: SACConfig, jit: bool, seeds: list[int]) -> list[dict[str, list]]:
+def library_path(config: SACConfig) -> Path:
+    return DEFAULT_LIBRARY if config.demo_library == "default" else Path(config.demo_library)
+
+
+def library_seeds(config: SACConfig) -> list[int]:
+    """The solved drops among the first ``demo_drops`` of the run's plan library, checked against
+    the run's env (:class:`~twinbody_gym.library.LibraryError` naming the file and the mismatch)."""
+    path = library_path(config)
+    base = gym.make(config.env_id).unwrapped
+    target = base.default_target.face if base.default_target.yaw_free else None
+    if target is None:
+        raise LibraryError(f"{config.env_id} has an orientation target, which no plan library serves; use demo_solve")
+    library = PlanLibrary.load(path, base.params, base.dt, target)
+    if library.header["env_id"] != config.env_id:
+        raise LibraryError(f"{path} holds drops of {library.header['env_id']}, not of {config.env_id}")
+    rows = library.rows
+    order = np.argsort(rows["seed"], kind="stable")[: config.demo_drops]
+    solved = np.isin(rows["status"][order], [STATUSES.index("optimal"), STATUSES.index("feasible")])
+    return [int(s) for s in rows["seed"][order[solved]]]
+
+
+def _expert_episodes(config: SACConfig, jit: bool, library: str, seeds: list[int]) -> list[dict[str, list]]:
     """The expert on the given drops of the training env; one dict of per-step lists per drop."""
     env = make_training_env(config)
-    expert = process_expert(env, jit)
+    expert = process_expert(env, jit, library)
     episodes = []
     for seed in seeds:
         data: dict[str, list] = {k: [] for k in _FIELDS}
@@ -50,15 +74,20 @@ def _expert_episodes(config: SACConfig, jit: bool, seeds: list[int]) -> list[dic
 
 
 def collect(config: SACConfig, progress: bool = True, workers: int | None = None) -> dict[str, np.ndarray]:
-    """Run the expert on ``config.demo_drops`` drops; returns stacked transitions (and per-step success).
+    """The expert's flights of the run's demonstration drops; stacked transitions and per-step success.
 
     The drops are shared among ``workers`` processes (default: one per CPU core, at most 8); each
-    drop's solve is deterministic, so the result does not depend on how many there are.
+    flight is deterministic, so the result does not depend on how many there are.
     """
-    seeds = [config.demo_seed + i for i in range(config.demo_drops)]
-    jit = len(seeds) >= JIT_MIN_SOLVES
-    work = functools.partial(_expert_episodes, config, jit)
-    episodes = map_chunks(work, seeds, workers or default_workers(len(seeds)), desc="expert demos", progress=progress)
+    if config.demo_solve:
+        seeds, library = [config.demo_seed + i for i in range(config.demo_drops)], "default"
+        jit = len(seeds) >= JIT_MIN_SOLVES
+    else:
+        seeds, library, jit = library_seeds(config), str(library_path(config)), False  # stored plans: no solve
+    work = functools.partial(_expert_episodes, config, jit, library)
+    episodes = map_chunks(
+        work, seeds, workers or default_workers(len(seeds)), chunk=25, desc="expert demos", progress=progress
+    )
     return {
         k: np.asarray([v for e in episodes for v in e[k]], dtype=np.float32 if k == "action" else None) for k in _FIELDS
     }
@@ -69,6 +98,8 @@ def load_or_collect(config: SACConfig, run_dir: Path, progress: bool = True) -> 
 
     Besides the transitions, ``seconds`` holds the wall time the collection took.
     """
+    if not config.demo_solve:
+        library_seeds(config)  # a missing or mismatched library is refused before anything else
     path = run_dir / DEMO_FILE
     key = _fingerprint(config)
     if path.exists():
@@ -84,62 +115,22 @@ def load_or_collect(config: SACConfig, run_dir: Path, progress: bool = True) -> 
 
 
 def _fingerprint(config: SACConfig) -> str:
-    """The configuration fields that decide the demonstrations (drops and training reward)."""
+    """What decides the demonstrations: the drops, the library file's content and the training reward."""
     fields = (
-        "env_id", "env_kwargs", "shaping_weight", "success_bonus", "contact_penalty", "gamma", "demo_drops", "demo_seed",
+        "env_id", "env_kwargs", "shaping_weight", "success_bonus", "contact_penalty", "clearance_weight", "gamma",
+        "demo_drops", "demo_seed", "demo_solve", "demo_library",
     )  # fmt: skip
-    return json.dumps({f: getattr(config, f) for f in fields}, sort_keys=True)
+    values = {f: getattr(config, f) for f in fields}
+    if not config.demo_solve:
+        values["library_sha256"] = hashlib.sha256(library_path(config).read_bytes()).hexdigest()
+    return json.dumps(values, sort_keys=True)
 
 
-def add_to_buffer(replay_buffer, demos: dict[str, np.ndarray]) -> int:
-    """Append the transitions to an SB3 replay buffer; returns how many were added.
+def __getattr__(name: str):
+    # Models and replay buffers saved by 0.4.0 name the buffer class here; it now lives in
+    # agents.replay (imported only when asked for, so that demonstration workers need no torch).
+    if name in ("DemoReplayBuffer", "add_to_buffer"):
+        from agents import replay
 
-    Episodes stay contiguous in the buffer (n-step returns read along it). A buffer of ``n`` envs
-    takes one row of ``n`` transitions at a time: env ``j`` receives the episodes ``j, j + n, ...``
-    and the longer streams are cut to the shortest.
-    """
-    n = replay_buffer.n_envs
-    ends = np.flatnonzero(demos["done"]) + 1
-    episodes = np.split(np.arange(len(demos["reward"])), ends[:-1]) if len(ends) else []
-    streams = [np.concatenate(episodes[j::n]) if episodes[j::n] else np.array([], int) for j in range(n)]
-    rows = min(len(s) for s in streams)
-    for r in range(rows):
-        index = [s[r] for s in streams]
-        obs, next_obs, action, reward, done = (demos[k][index] for k in _FIELDS[:5])
-        replay_buffer.add(obs, next_obs, action, reward, done, [{} for _ in range(n)])
-    return rows * n
-
-
-class DemoReplayBuffer(ReplayBuffer):
-    """A replay buffer whose every batch is part demonstrations, part online data.
-
-    Symmetric sampling as in RLPD (Ball et al., 2023, "Efficient Online Reinforcement Learning with
-    Offline Data"): a fixed share ``demo_fraction`` of each batch is drawn from the expert's
-    transitions, which therefore never wash out of the updates as online data grows.
-    """
-
-    def __init__(self, *args, demo_fraction: float = 0.5, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        if not 0 <= demo_fraction < 1:
-            raise ValueError(f"demo_fraction must be in [0, 1), got {demo_fraction!r}")
-        self.demo_fraction = demo_fraction
-        self.demos: ReplayBuffer | None = None
-
-    def set_demonstrations(self, demos: dict[str, np.ndarray]) -> int:
-        n = len(demos["reward"])
-        self.demos = ReplayBuffer(
-            max(n, 1),
-            self.observation_space,
-            self.action_space,
-            self.device,
-            n_envs=1,
-            handle_timeout_termination=False,
-        )
-        return add_to_buffer(self.demos, demos)
-
-    def sample(self, batch_size: int, env=None) -> ReplayBufferSamples:
-        if self.demos is None or self.demos.size() == 0 or self.demo_fraction == 0:
-            return super().sample(batch_size, env)
-        k = round(batch_size * self.demo_fraction)
-        demo, online = self.demos.sample(k, env), super().sample(batch_size - k, env)
-        return ReplayBufferSamples(*(th.cat([a, b]) for a, b in zip(demo[:5], online[:5])))
+        return getattr(replay, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -18,12 +18,16 @@ import gymnasium as gym
 import numpy as np
 
 import twinbody_gym  # registers the env ids
+from twinbody_gym import posture
+from twinbody_gym.dynamics import TwinBodyDynamics
 from twinbody_gym.envs.twinbody_v0 import Obs
 
 CONFIG_FILE = "config.json"
-#: The env keywords a run may set: reward weights, which leave the physics, the drops and the
-#: success criterion as they are (so success rates stay comparable with the expert's).
-REWARD_KWARGS = ("energy_weight", "orientation_weight", "velocity_weight")
+ALGOS = ("sac", "tqc", "crossq")
+#: The env keywords a run may set: the reward's weights and the control frequency, which leave the
+#: physics, the drops and the success criterion as they are (so success rates stay comparable with
+#: the expert's).
+TRAINING_ENV_KWARGS = ("energy_weight", "orientation_weight", "velocity_weight", "control_frequency")
 #: The SAC policy shipped with the package (trained by ``python train.py``; see the README).
 PRETRAINED_MODEL = Path(__file__).parent / "pretrained" / "sac_TwinBody-v0.zip"
 
@@ -32,8 +36,9 @@ PRETRAINED_MODEL = Path(__file__).parent / "pretrained" / "sac_TwinBody-v0.zip"
 class SACConfig:
     """A SAC run on a twinbody_gym env (stable-baselines3 names and units).
 
-    ``env_kwargs`` go to ``gymnasium.make``; they change the reward's weights only, never the drop
-    distribution or the success criterion, so success rates stay comparable with the expert's.
+    ``env_kwargs`` go to ``gymnasium.make``; they change the reward's weights and the control rate
+    only, never the drop distribution or the success criterion, so success rates stay comparable
+    with the expert's.
     """
 
     env_id: str = "TwinBody-v0"
@@ -54,14 +59,19 @@ class SACConfig:
     train_freq: int = 1
     gradient_steps: int = 1
     ent_coef: str | float = "auto"
-    net_arch: list[int] = field(default_factory=lambda: [256, 256])
+    # 128-128: a gradient update costs 6.7 ms on one core against 10.9 ms at 256-256
+    # (bench/sac_speed.py); most of the rest is SB3's per-update overhead, not arithmetic.
+    net_arch: list[int] = field(default_factory=lambda: [128, 128])
     # Training-only reward terms (TrainingReward below); the env's own reward stays as documented.
     shaping_weight: float = 10.0
     success_bonus: float = 20.0
     contact_penalty: float = 10.0
-    # Expert landings put in the replay buffer before learning starts (agents/demonstrations.py);
-    # 300 drops rather than 100: the README (training, results) says what each reached.
-    demo_drops: int = 300
+    # Expert landings put in the replay buffer before learning starts (agents/demonstrations.py):
+    # the solved drops among the plan library's first demo_drops (default: the whole shipped
+    # library), flown from their stored plans; or, with demo_solve, demo_drops new drops solved.
+    demo_drops: int = 3000
+    demo_library: str = "default"
+    demo_solve: bool = False
     demo_seed: int = 2_000_000
     # Share of every batch drawn from the demonstrations (RLPD's symmetric sampling); 0: they are
     # ordinary replay-buffer entries that the online data outnumbers.
@@ -71,6 +81,19 @@ class SACConfig:
     eval_episodes: int = 100
     eval_seed: int = 1_000_000
     checkpoint_freq: int = 10_000
+    # Off-policy algorithm: "sac" (stable-baselines3), or sb3-contrib's "tqc" or "crossq".
+    algo: str = "sac"
+    # LayerNorm after every hidden layer of the critics (RLPD, Ball et al. 2023): keeps the Q
+    # values bounded on actions the demonstrations never took, so more updates per step pay.
+    critic_layer_norm: bool = False
+    # Networks see the observation without its yaw for face targets (agents.models.YawInvariantExtractor).
+    yaw_invariant: bool = False
+    # Epochs of behaviour cloning of the actor on the demonstrations before the first RL update.
+    bc_epochs: int = 0
+    # Potential-based shaping on the R-body's clearance below the L-body (TrainingReward).
+    clearance_weight: float = 0.0
+    # Torch threads of the training process (on two cores, one thread per run is fastest).
+    torch_threads: int = 1
 
     def __post_init__(self) -> None:
         for name in (
@@ -85,9 +108,19 @@ class SACConfig:
             value = getattr(self, name)
             if not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo must be one of {', '.join(ALGOS)}, got {self.algo!r}")
+        if self.bc_epochs < 0 or self.torch_threads < 1:
+            raise ValueError(
+                f"bc_epochs must be >= 0 and torch_threads >= 1, got {self.bc_epochs!r}, {self.torch_threads!r}"
+            )
+        if self.critic_layer_norm and self.algo != "sac":
+            raise ValueError(
+                f"critic_layer_norm is for algo 'sac' (TQC and CrossQ have critics of their own), got {self.algo!r}"
+            )
         if self.demo_drops < 0:
             raise ValueError(f"demo_drops must be >= 0, got {self.demo_drops!r}")
-        for name in ("shaping_weight", "success_bonus", "contact_penalty"):
+        for name in ("shaping_weight", "success_bonus", "contact_penalty", "clearance_weight"):
             if not np.isfinite(getattr(self, name)):
                 raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
         if not 0 <= self.demo_fraction < 1:
@@ -96,10 +129,11 @@ class SACConfig:
             raise ValueError("demo_fraction > 0 and n_steps > 1 cannot be combined (SB3 has one buffer class per run)")
         if not 0 < self.gamma <= 1:
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma!r}")
-        unknown = sorted(set(self.env_kwargs) - set(REWARD_KWARGS))
+        unknown = sorted(set(self.env_kwargs) - set(TRAINING_ENV_KWARGS))
         if unknown:
             raise ValueError(
-                f"env_kwargs may set the reward's weights only ({', '.join(REWARD_KWARGS)}), got {unknown}: "
+                f"env_kwargs may set the reward's weights and the control frequency only "
+                f"({', '.join(TRAINING_ENV_KWARGS)}), got {unknown}: "
                 "physics or drops changed there would train and evaluate on different problems"
             )
         if self.env_id not in twinbody_gym.ENV_IDS:
@@ -158,37 +192,55 @@ class SACConfig:
 class TrainingReward(gym.Wrapper):
     r"""The env's reward plus potential-based shaping and a success bonus, for training only.
 
-    ``r' = r + w (e(s) - γ e(s'))`` with ``e`` the L-body's current orientation error to the target
-    (rad) and ``e(s') = 0`` after landing: Ng et al.'s (1999) potential ``Φ = -w e`` gives a dense
-    signal while leaving the optimal policy of the env's return unchanged (the terms telescope to
-    ``w e(s_0)``, a constant of the drop). On landing, ``success_bonus`` is added to a success and
+    ``r' = r + Φ(s) - γ Φ(s')`` with the potential ``Φ = w e + w_c d``: ``e`` the L-body's current
+    orientation error to the target (rad) and ``d`` the R-body's clearance shortfall (cm below
+    :data:`CLEARANCE_MARGIN` above the L-body's lowest point, world frame; face targets only), and
+    ``Φ(s') = 0`` after landing. Ng et al.'s (1999) potential-based shaping gives a dense signal
+    while leaving the optimal policy of the env's return unchanged (the terms telescope to
+    ``Φ(s_0)``, a constant of the drop). On landing, ``success_bonus`` is added to a success and
     ``contact_penalty`` taken from a first contact off the target face (R-body first, or another
     face of L): the env's reward holds the rate bound only weakly and the face-contact rule not at all.
     """
 
     def __init__(
-        self, env: gym.Env, shaping_weight: float, success_bonus: float, gamma: float, contact_penalty: float = 0.0
+        self,
+        env: gym.Env,
+        shaping_weight: float,
+        success_bonus: float,
+        gamma: float,
+        contact_penalty: float = 0.0,
+        clearance_weight: float = 0.0,
     ) -> None:
         super().__init__(env)
         self.shaping_weight = shaping_weight
         self.success_bonus = success_bonus
         self.contact_penalty = contact_penalty
+        self.clearance_weight = clearance_weight
         self.gamma = gamma
-        self._error = 0.0
+        self._potential = 0.0
+        base = env.unwrapped
+        self._clearance = (
+            TwinBodyDynamics(base.params).clearance if clearance_weight and base.default_target.yaw_free else None
+        )
 
-    def _orientation_error(self, obs: np.ndarray) -> float:
-        return float(self.env.unwrapped.target.orientation_error(obs[Obs.R_L].reshape(3, 3)))
+    def _phi(self, obs: np.ndarray) -> float:
+        R_L = obs[Obs.R_L].reshape(3, 3)
+        phi = self.shaping_weight * float(self.env.unwrapped.target.orientation_error(R_L))
+        if self._clearance is not None:
+            heights = np.asarray(self._clearance(posture.matrix_to_quat(R_L), obs[Obs.theta_R], 0.0))
+            phi += self.clearance_weight * max(CLEARANCE_MARGIN - float(heights.min()), 0.0) / 0.01
+        return phi
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        self._error = self._orientation_error(obs)
+        self._potential = self._phi(obs)
         return obs, info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        error = 0.0 if terminated else self._orientation_error(obs)
-        reward += self.shaping_weight * (self._error - self.gamma * error)
-        self._error = error
+        potential = 0.0 if terminated else self._phi(obs)
+        reward += self._potential - self.gamma * potential
+        self._potential = potential
         if terminated:
             if info.get("is_success"):
                 reward += self.success_bonus
@@ -197,10 +249,17 @@ class TrainingReward(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
+#: The clearance the shaping asks of the R-body (m): the expert's margin (its terminal set's 1 mm)
+#: and as much again.
+CLEARANCE_MARGIN = 0.002
+
+
 def make_training_env(config: SACConfig) -> gym.Env:
     """One training env of a run: ``gym.make(env_id, **env_kwargs)`` with :class:`TrainingReward`."""
     env = gym.make(config.env_id, **config.env_kwargs)
-    return TrainingReward(env, config.shaping_weight, config.success_bonus, config.gamma, config.contact_penalty)
+    return TrainingReward(
+        env, config.shaping_weight, config.success_bonus, config.gamma, config.contact_penalty, config.clearance_weight
+    )
 
 
 class FixedDrops(gym.Wrapper):

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -21,6 +22,7 @@ import evaluate
 import train
 from agents import demonstrations
 from agents.evaluation import wilson_interval
+from agents.replay import DemoReplayBuffer, add_to_buffer
 from agents.sac import PRETRAINED_MODEL, FixedDrops, SACConfig, TrainingReward
 from twinbody_gym.envs.twinbody_v0 import Obs
 
@@ -277,10 +279,11 @@ def test_success_bonus_only_on_success() -> None:
 
 
 def test_expert_demonstrations_fill_the_buffer(tmp_path: Path) -> None:
-    """Case 1: one expert landing, saved once, added to 1- and 2-env buffers episode by episode."""
+    """Case 1, solved (demo_solve): one expert landing, saved once, added to 1- and 2-env buffers
+    episode by episode."""
     from stable_baselines3.common.buffers import ReplayBuffer
 
-    config = SACConfig(env_id="TwinBody-Case1-v0", demo_drops=1)
+    config = SACConfig(env_id="TwinBody-Case1-v0", demo_drops=1, demo_solve=True)
     demos = demonstrations.load_or_collect(config, tmp_path, progress=False)
     n = len(demos["reward"])
     assert (tmp_path / demonstrations.DEMO_FILE).is_file()
@@ -289,18 +292,19 @@ def test_expert_demonstrations_fill_the_buffer(tmp_path: Path) -> None:
     np.testing.assert_array_equal(demos["obs"][1:], demos["next_obs"][:-1])
     env = gym.make("TwinBody-Case1-v0")
     one = ReplayBuffer(100, env.observation_space, env.action_space, n_envs=1)
-    assert demonstrations.add_to_buffer(one, demos) == n and one.pos == n
+    assert add_to_buffer(one, demos) == n and one.pos == n
     np.testing.assert_array_equal(one.observations[:n, 0], demos["obs"])
     # Two envs, two episodes: one whole episode per env column, in order.
     two_episodes = {k: np.concatenate([v, v]) for k, v in demos.items() if k != "seconds"}
     two = ReplayBuffer(400, env.observation_space, env.action_space, n_envs=2)
-    assert demonstrations.add_to_buffer(two, two_episodes) == 2 * n and two.pos == n
+    assert add_to_buffer(two, two_episodes) == 2 * n and two.pos == n
     np.testing.assert_array_equal(two.observations[:n, 1], demos["obs"])
     np.testing.assert_array_equal(two.dones[:n, 0], demos["done"])
     again = demonstrations.load_or_collect(config, tmp_path, progress=False)  # read back, not solved again
     np.testing.assert_array_equal(again["action"], demos["action"])
     with pytest.raises(ValueError, match="collected with another configuration"):
-        demonstrations.load_or_collect(SACConfig(env_id="TwinBody-Case1-v0", demo_drops=1, success_bonus=1.0), tmp_path)
+        other = SACConfig(env_id="TwinBody-Case1-v0", demo_drops=1, demo_solve=True, success_bonus=1.0)
+        demonstrations.load_or_collect(other, tmp_path)
 
 
 def test_same_seed_same_training(tmp_path: Path) -> None:
@@ -333,9 +337,11 @@ def test_every_evaluation_flies_the_same_drops(short_run: Path) -> None:
 
 
 def test_env_kwargs_may_change_the_reward_only() -> None:
-    with pytest.raises(ValueError, match=r"env_kwargs may set the reward's weights only .* got \['tau_max'\]"):
+    with pytest.raises(
+        ValueError, match=r"env_kwargs may set the reward's weights and the control frequency only .* got \['tau_max'\]"
+    ):
         SACConfig(env_kwargs={"tau_max": 1e-2})
-    SACConfig(env_kwargs={"orientation_weight": 3.0, "energy_weight": [1.0, 1.0]})
+    SACConfig(env_kwargs={"orientation_weight": 3.0, "energy_weight": [1.0, 1.0], "control_frequency": 50})
 
 
 def test_the_default_training_path_mixes_demonstrations_and_resumes_with_them(tmp_path: Path) -> None:
@@ -344,8 +350,8 @@ def test_the_default_training_path_mixes_demonstrations_and_resumes_with_them(tm
     from stable_baselines3 import SAC
 
     config = SACConfig(
-        env_id="TwinBody-Case1-v0", total_timesteps=300, learning_starts=100, batch_size=16, net_arch=[16, 16],
-        demo_drops=1, eval_freq=150, eval_episodes=1, checkpoint_freq=150,
+        total_timesteps=300, learning_starts=100, batch_size=16, net_arch=[16, 16],
+        demo_drops=4, eval_freq=150, eval_episodes=1, checkpoint_freq=150,
     )  # fmt: skip
     (tmp_path / "cfg").mkdir()
     config.save(tmp_path / "cfg")
@@ -354,13 +360,13 @@ def test_the_default_training_path_mixes_demonstrations_and_resumes_with_them(tm
     demos = np.load(run / demonstrations.DEMO_FILE)
     solved_at = (run / demonstrations.DEMO_FILE).stat().st_mtime_ns
 
-    def buffer_of(steps: int) -> demonstrations.DemoReplayBuffer:
+    def buffer_of(steps: int) -> DemoReplayBuffer:
         model = SAC.load(run / "checkpoints" / f"sac_{steps}_steps.zip")
         model.load_replay_buffer(run / "checkpoints" / f"sac_replay_buffer_{steps}_steps.pkl")
         return model.replay_buffer
 
     buffer = buffer_of(300)
-    assert isinstance(buffer, demonstrations.DemoReplayBuffer) and buffer.demos.size() == len(demos["reward"])
+    assert isinstance(buffer, DemoReplayBuffer) and buffer.demos.size() == len(demos["reward"])
     batch = buffer.sample(16)
     demo_rows = {row.tobytes() for row in demos["obs"].astype(np.float32)}
     from_demos = [row.numpy().astype(np.float32).tobytes() in demo_rows for row in batch.observations]
@@ -377,3 +383,144 @@ def test_the_best_model_is_chosen_by_success_and_survives_a_resume(short_run: Pa
     evaluation.restore(short_run / "eval")
     landing = np.load(short_run / "eval" / "landing.npz")
     assert evaluation.best_success == max(float(np.mean(s)) for s in landing["success"])
+
+
+def test_demonstrations_are_the_library_plans_flown_without_a_solve(tmp_path: Path, monkeypatch) -> None:
+    """The default source: the solved drops among the library's first demo_drops, each flown from
+    its stored plan (no NLP is set up), landing as the library says."""
+    from twinbody_gym.library import DEFAULT_LIBRARY, STATUSES, PlanLibrary
+    from twinbody_gym.optimal_control import LandingOCP
+
+    def no_solve(*args, **kwargs):
+        raise AssertionError("a library drop was solved again")
+
+    monkeypatch.setattr(LandingOCP, "_attempt", no_solve)
+    config = SACConfig(demo_drops=8)
+    rows = PlanLibrary.load(DEFAULT_LIBRARY).rows
+    first = np.argsort(rows["seed"])[:8]
+    solved = [int(rows["seed"][i]) for i in first if STATUSES[rows["status"][i]] in ("optimal", "feasible")]
+    seeds = demonstrations.library_seeds(config)
+    assert seeds == solved and 3 <= len(seeds) < 8  # the shipped library's first 8 hold unsolved drops too
+    demos = demonstrations.collect(config, progress=False, workers=1)
+    ends = np.flatnonzero(demos["done"])
+    assert len(ends) == len(seeds) and demos["success"][ends].all()
+    starts = np.r_[0, ends[:-1] + 1]
+    env = train.make_training_env(config)
+    for seed, start in zip(seeds, starts):
+        np.testing.assert_array_equal(demos["obs"][start], env.reset(seed=seed)[0])
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--demo-library", "missing.npz"], r"plan library missing\.npz does not exist"),
+        (["--env", "TwinBody-Case1-v0"], r"TwinBody-Case1-v0 has an orientation target, which no plan library serves"),
+        (["--demo-library", "OTHER"], r"was solved for tau_max="),
+    ],
+)
+def test_a_missing_or_mismatched_demo_library_is_one_line_and_exit_2(
+    tmp_path: Path, argv: list[str], message: str, capsys
+) -> None:
+    from twinbody_gym.library import DEFAULT_LIBRARY, PlanLibrary
+
+    if "OTHER" in argv:  # the shipped library, said to be solved for other physics
+        library = PlanLibrary.load(DEFAULT_LIBRARY)
+        library.header["params"]["tau_max"] *= 2
+        library.save(tmp_path / "other.npz")
+        argv = ["--demo-library", str(tmp_path / "other.npz")]
+    assert train.main([*argv, "--timesteps", "10", "--out", str(tmp_path / "run"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("train.py: error: ")
+    assert re.search(message, err), err
+    assert not (tmp_path / "run" / "checkpoints").exists()
+
+
+def test_clearance_shaping_is_potential_based() -> None:
+    """Over an episode the shaping adds Φ(s0) (orientation and clearance terms) and nothing else:
+    zero torque on a drop that lands on the R-body, whose clearance potential is not zero."""
+    shaped = TrainingReward(gym.make("TwinBody-v0"), 10.0, 0.0, 0.99, 0.0, clearance_weight=2.0)
+    plain = TrainingReward(gym.make("TwinBody-v0"), 10.0, 0.0, 0.99, 0.0)
+    for seed in range(40):
+        shaped.reset(seed=seed)
+        plain.reset(seed=seed)
+        if shaped._potential > plain._potential:  # the R-body starts below the L-body's lowest point
+            break
+    else:
+        pytest.fail("no drop among 40 starts with the R-body below the L-body")
+    clearance_phi0 = shaped._potential - plain._potential
+    discounted, terminated, t = 0.0, False, 0
+    while not terminated:
+        _, r_shaped, terminated, _, _ = shaped.step(np.zeros(2))
+        _, r_plain, _, _, _ = plain.step(np.zeros(2))
+        discounted += 0.99**t * (r_shaped - r_plain)
+        t += 1
+    assert discounted == pytest.approx(clearance_phi0, rel=1e-9)  # Σ γ^t (Φ(s_t) - γΦ(s_t+1)) = Φ(s_0)
+
+
+@pytest.mark.parametrize("algo", ["tqc", "crossq"])
+def test_tqc_and_crossq_train_and_resume(tmp_path: Path, algo: str) -> None:
+    config = SACConfig(
+        algo=algo, total_timesteps=200, learning_starts=100, batch_size=16, net_arch=[16, 16],
+        demo_drops=2, eval_freq=100, eval_episodes=1, checkpoint_freq=100,
+    )  # fmt: skip
+    (tmp_path / "cfg").mkdir()
+    config.save(tmp_path / "cfg")
+    run = tmp_path / "run"
+    assert train.main(["--config", str(tmp_path / "cfg" / "config.json"), "--out", str(run), "--no-progress"]) == 0
+    assert train.main(["--resume", str(run), "--timesteps", "300", "--no-progress"]) == 0
+    from agents.models import ALGO_CLASSES
+
+    model = ALGO_CLASSES[algo].load(run / "model.zip")
+    assert type(model).__name__.lower() == algo and model.num_timesteps == 300
+
+
+def test_layer_norm_critics_and_behaviour_cloning(tmp_path: Path) -> None:
+    """critic_layer_norm puts a LayerNorm after every hidden layer of both critics (and survives
+    save/load); bc_epochs moves the actor's action toward the expert's on the demonstrations."""
+    from torch import nn
+
+    from agents.models import load_model, make_model, pretrain_actor
+
+    config = SACConfig(critic_layer_norm=True, net_arch=[32, 32], demo_drops=4)
+    env = train.make_training_env(config)
+    model = make_model(config, env)
+    for q_net in model.critic.q_networks + model.critic_target.q_networks:
+        kinds = [type(m) for m in q_net]
+        assert kinds.count(nn.LayerNorm) == 2 and kinds.index(nn.LayerNorm) == 1
+    model.save(tmp_path / "m.zip")
+    loaded = load_model(config, tmp_path / "m.zip")
+    assert sum(isinstance(m, nn.LayerNorm) for m in loaded.critic.modules()) == 4
+
+    demos = demonstrations.collect(config, progress=False, workers=1)
+
+    def mse() -> float:
+        actions, _ = model.predict(demos["obs"], deterministic=True)
+        return float(np.mean((actions - np.clip(demos["action"], -1, 1)) ** 2))
+
+    before = mse()
+    losses = pretrain_actor(model, demos, epochs=20)
+    assert losses[-1] < losses[0] and mse() < 0.5 * before
+
+
+def test_the_yaw_invariant_policy_ignores_a_turn_about_the_vertical() -> None:
+    """A face target: the same action for a drop and its copy turned about the vertical (and
+    different actions for another tilt); an orientation target: the whole observation counts."""
+    import torch as th
+
+    from agents.models import YawInvariantExtractor, make_model
+    from twinbody_gym import posture
+
+    config = SACConfig(yaw_invariant=True, net_arch=[16, 16], demo_drops=0)
+    model = make_model(config, train.make_training_env(config))
+    obs, _ = gym.make("TwinBody-v0").reset(seed=1)
+    turned, tilted = obs.copy(), obs.copy()
+    turned[Obs.R_L] = (posture.rotation_from_vector([0, 0, 0.7]) @ obs[Obs.R_L].reshape(3, 3)).ravel()
+    tilted[Obs.R_L] = (posture.rotation_from_vector([0.7, 0, 0]) @ obs[Obs.R_L].reshape(3, 3)).ravel()
+    actions = model.predict(np.stack([obs, turned, tilted]), deterministic=True)[0]
+    np.testing.assert_array_equal(actions[0], actions[1])
+    assert not np.allclose(actions[0], actions[2])
+    case1, _ = gym.make("TwinBody-Case1-v0").reset()
+    extractor = YawInvariantExtractor(model.observation_space)
+    np.testing.assert_array_equal(
+        extractor(th.as_tensor(case1[None], dtype=th.float32))[0].numpy(), case1.astype(np.float32)
+    )

@@ -1,0 +1,193 @@
+"""The ablation that decides train.py's default: arms of SACConfig changes, seeds, same drops.
+
+Every run is ``python train.py`` in a process of its own (one core each, ``--workers`` at a
+time) with the arm's changes to the default configuration, evaluated every ``--eval-freq`` steps
+on the same drops (``SACConfig.eval_seed`` and up). A finished run (``final_eval.json``) is
+skipped, an interrupted one resumed (``train.py --resume``), so the bench can be stopped and
+started again. After each run the arm's results are written to ``<--json-dir>/<arm>.json``
+(per seed: the evaluations' steps, wall clock and success, the final evaluation).
+
+    python bench/sac_ablation.py --arms default,demos_300 --seeds 0,1 --timesteps 30000
+    python bench/sac_ablation.py --plot docs/ablation.png     # redraw from the JSON files alone
+
+Last line: ``ablation_best_to_default: X`` (the best arm's mean final success over the default
+arm's, same budget, among the arms in this call; 1.0 if the default is best).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from agents.sac import SACConfig  # noqa: E402
+
+#: Each arm: changes to the default SACConfig (the README's ablation table says what each tests).
+ARMS: dict[str, dict] = {
+    "default": {},
+    "yaw_invariant": {"yaw_invariant": True},  # networks see the observation without its yaw
+    "net_256": {"net_arch": [256, 256]},  # 0.3.0's networks
+    "demos_300": {"demo_drops": 300},  # the library's first 300 drops instead of all 3,000
+    "clearance_shaping": {"clearance_weight": 2.0},
+    "bc_pretrain": {"bc_epochs": 10},
+    "layernorm_utd2": {"critic_layer_norm": True, "gradient_steps": 2},
+    "tqc": {"algo": "tqc"},
+    "crossq": {"algo": "crossq"},
+    # 50 Hz against 100 Hz control: the library is solved at 100 Hz, so both arms fly 300 new
+    # drops solved by the expert at their own rate.
+    "solved_300_100hz": {"demo_solve": True, "demo_drops": 300},
+    "solved_300_50hz": {
+        "demo_solve": True,
+        "demo_drops": 300,
+        "env_kwargs": {**SACConfig().env_kwargs, "control_frequency": 50},
+    },
+}
+
+
+def run_one(arm: str, seed: int, args: argparse.Namespace) -> Path:
+    run = args.out / f"{arm}_t{args.timesteps}" / f"seed{seed}"
+    if (run / "final_eval.json").exists():
+        return run
+    if (run / "checkpoints").exists():
+        argv = ["--resume", str(run), "--timesteps", str(args.timesteps)]
+    else:
+        values = {**SACConfig().to_dict(), **ARMS[arm], "seed": seed, "total_timesteps": args.timesteps}
+        values.update(eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, checkpoint_freq=args.eval_freq)
+        config = SACConfig.from_dict(values)
+        run.mkdir(parents=True, exist_ok=True)
+        reuse_demonstrations(config, run, args.out)
+        config_file = run.parent / f"config_seed{seed}.json"
+        config_file.write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+        argv = ["--config", str(config_file), "--out", str(run)]
+    log = run.parent / f"seed{seed}.log"
+    with open(log, "a") as out:
+        subprocess.run([sys.executable, str(ROOT / "train.py"), *argv, "--no-progress"], stdout=out, stderr=out, check=True)
+    return run
+
+
+def reuse_demonstrations(config: SACConfig, run: Path, root: Path) -> None:
+    """Copy the demonstrations of an earlier run collected for the same drops and reward (they
+    are deterministic), so that each run does not fly them again."""
+    from agents.demonstrations import DEMO_FILE, _fingerprint
+
+    key = _fingerprint(config)
+    for path in root.glob(f"*/seed*/{DEMO_FILE}"):
+        with np.load(path) as saved:
+            if str(saved["config"]) == key:
+                shutil.copyfile(path, run / DEMO_FILE)
+                return
+
+
+def arm_results(arm: str, args: argparse.Namespace) -> dict:
+    """The arm's finished runs, as one JSON-able dict."""
+    seeds = {}
+    for run in sorted((args.out / f"{arm}_t{args.timesteps}").glob("seed*")):
+        if not (run / "final_eval.json").exists():
+            continue
+        landing = np.load(run / "eval" / "landing.npz")
+        final = json.loads((run / "final_eval.json").read_text())
+        demos = np.load(run / "demos.npz") if (run / "demos.npz").exists() else None
+        seeds[run.name] = {
+            "timesteps": landing["timesteps"].tolist(),
+            "wall_time_s": landing["wall_time"].tolist(),
+            "success": np.mean(landing["success"], axis=1).tolist(),
+            "final_success": final["success_rate"],
+            "final_energy_mean": final.get("energy_mean"),
+            "demo_seconds": float(demos["seconds"]) if demos is not None else 0.0,
+        }
+    return {"arm": arm, "changes": ARMS[arm], "timesteps": args.timesteps, "seeds": seeds}
+
+
+def plot(results: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
+    for r in results:
+        runs = list(r["seeds"].values())
+        if not runs:
+            continue
+        label = f"{r['arm']} ({r['timesteps'] // 1000}k, {len(runs)} seeds)"
+        steps = np.array(runs[0]["timesteps"])
+        n = min(len(s["success"]) for s in runs)
+        success = np.array([s["success"][:n] for s in runs]) * 100
+        wall = np.mean([s["wall_time_s"][:n] for s in runs], axis=0) / 60
+        for ax, x in ((axes[0], steps[:n] / 1000), (axes[1], wall)):
+            (line,) = ax.plot(x, success.mean(axis=0), label=label)
+            ax.fill_between(x, success.min(axis=0), success.max(axis=0), color=line.get_color(), alpha=0.15)
+    axes[0].set_xlabel("env steps (thousands)")
+    axes[1].set_xlabel("wall clock on one core (min, demonstrations included)")
+    axes[0].set_ylabel("landing success, 100 evaluation drops (%)")
+    axes[0].legend(fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle("SAC ablation: mean of the seeds, band = min to max")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--arms", default=",".join(ARMS), help=f"comma-separated, of: {', '.join(ARMS)}")
+    parser.add_argument("--seeds", default="0,1")
+    parser.add_argument("--timesteps", type=int, default=30_000)
+    parser.add_argument("--eval-freq", type=int, default=5_000)
+    parser.add_argument("--eval-episodes", type=int, default=100)
+    parser.add_argument("--workers", type=int, default=2, help="runs at a time (one core each)")
+    parser.add_argument("--out", type=Path, default=ROOT / "runs" / "ablation")
+    parser.add_argument("--json-dir", type=Path, default=ROOT / "bench" / "results" / "ablation")
+    parser.add_argument("--plot", type=Path, default=None, help="draw the JSON files of --json-dir here and exit")
+    args = parser.parse_args(argv)
+
+    if args.plot:
+        results = [json.loads(p.read_text()) for p in sorted(args.json_dir.glob("*.json"))]
+        plot(results, args.plot)
+        print(f"wrote {args.plot} from {len(results)} arms")
+        return 0
+    arms = args.arms.split(",")
+    unknown = sorted(set(arms) - set(ARMS))
+    if unknown:
+        parser.error(f"unknown arms {unknown}; known: {', '.join(ARMS)}")
+    seeds = [int(s) for s in args.seeds.split(",")]
+    args.json_dir.mkdir(parents=True, exist_ok=True)
+    jobs = [(arm, seed) for arm in arms for seed in seeds]
+    started = time.time()
+
+    def work(job: tuple[str, int]) -> None:
+        arm, seed = job
+        run_one(arm, seed, args)
+        result = arm_results(arm, args)
+        (args.json_dir / f"{arm}_t{args.timesteps}.json").write_text(json.dumps(result, indent=2) + "\n")
+        print(f"[{(time.time() - started) / 60:5.1f} min] {arm} seed {seed} done", flush=True)
+
+    with ThreadPoolExecutor(args.workers) as pool:
+        list(pool.map(work, jobs))
+
+    finals = {}
+    for arm in arms:
+        result = arm_results(arm, args)
+        values = [s["final_success"] for s in result["seeds"].values()]
+        finals[arm] = float(np.mean(values))
+        print(f"{arm:20s} final success {finals[arm]:.1%} (seeds: {', '.join(f'{v:.0%}' for v in values)})")
+    best = max(finals, key=finals.get)
+    base = finals.get("default", np.nan)
+    print(f"best arm: {best}")
+    print(f"ablation_best_to_default: {finals[best] / base if base else float('nan'):.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

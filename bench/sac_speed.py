@@ -1,0 +1,140 @@
+"""Where SAC's training wall clock goes, and training steps/s of the 0.3.0 set-up against today's.
+
+For each set-up, in this one process and on the same demonstrations (the solved drops among the
+shipped library's first ``--demo-drops``), after ``--warmup`` steps of ``learn``:
+
+* ``learn``: env steps per second of ``model.learn`` (one gradient step per env step, as trained);
+* the parts of one step, each timed alone over ``--repeats`` calls: the policy's action
+  (``predict``), the training env's step, a replay batch (``sample``), one gradient update
+  (``train(1)``);
+* ``evaluation``: seconds of one periodic evaluation (``--eval-episodes`` drops, deterministic).
+
+Set-ups: ``0.3.0`` (256-256 networks, torch's default threads: all cores), then each change alone
+and together (today's default, ``SACConfig()``). Since a run of the default configuration uses
+one core, the others are left idle during the measurement.
+
+    python bench/sac_speed.py [--steps 2000] [--json bench/results/sac_speed.json]
+
+Last line: ``sac_train_speed_ratio: X`` (the default's learn steps/s over 0.3.0's, same run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch as th
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from agents.demonstrations import collect
+from agents.models import make_model
+from agents.replay import DemoReplayBuffer
+from agents.sac import FixedDrops, SACConfig, eval_seeds, make_training_env
+
+
+def setups() -> dict[str, SACConfig]:
+    default = SACConfig()
+    cores = th.get_num_threads()
+    old = dataclasses.replace(default, net_arch=[256, 256], torch_threads=cores, gradient_steps=1, train_freq=1)
+    return {
+        f"0.3.0 (256-256, {cores} threads)": old,
+        "256-256, 1 thread": dataclasses.replace(old, torch_threads=1),
+        f"{default.net_arch[0]}-{default.net_arch[1]}, {cores} threads": dataclasses.replace(
+            default, torch_threads=cores
+        ),
+        "128-128, 1 thread": dataclasses.replace(old, torch_threads=1, net_arch=[128, 128]),
+        "64-64, 1 thread": dataclasses.replace(old, torch_threads=1, net_arch=[64, 64]),
+        "default (SACConfig())": default,
+    }
+
+
+def time_calls(fn, repeats: int) -> float:
+    """Median seconds of one call, over ``repeats`` calls in groups of 10."""
+    groups = []
+    for _ in range(max(1, repeats // 10)):
+        start = time.perf_counter()
+        for _ in range(10):
+            fn()
+        groups.append((time.perf_counter() - start) / 10)
+    return float(np.median(groups))
+
+
+def measure(config: SACConfig, demos: dict, steps: int, warmup: int, repeats: int, eval_episodes: int) -> dict:
+    env = make_training_env(config)
+    model = make_model(
+        dataclasses.replace(config, learning_starts=0),
+        env,
+        replay_buffer_class=DemoReplayBuffer,
+        replay_buffer_kwargs={"demo_fraction": config.demo_fraction},
+    )
+    model.replay_buffer.set_demonstrations(demos)
+    model.learn(warmup)  # the first steps fill the online half of the buffer and warm torch up
+    start = time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)
+    learn_rate = steps / (time.perf_counter() - start)
+
+    obs, _ = env.reset(seed=0)
+
+    def env_step() -> None:
+        nonlocal obs
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            obs, _ = env.reset()
+
+    parts = {
+        "predict": time_calls(lambda: model.predict(obs, deterministic=False), repeats),
+        "env_step": time_calls(env_step, repeats),
+        "sample": time_calls(lambda: model.replay_buffer.sample(config.batch_size, model._vec_normalize_env), repeats),
+        "train": time_calls(lambda: model.train(1, config.batch_size), repeats),
+    }
+    drops = FixedDrops(make_training_env(config), eval_seeds(config)[:eval_episodes])
+    start = time.perf_counter()
+    for _ in range(eval_episodes):
+        o, _ = drops.reset()
+        done = False
+        while not done:
+            action, _ = model.predict(o, deterministic=True)
+            o, _, terminated, truncated, _ = drops.step(action)
+            done = terminated or truncated
+    evaluation = time.perf_counter() - start
+    return {
+        "learn_steps_per_s": learn_rate,
+        "part_ms": {k: 1e3 * v for k, v in parts.items()},
+        "evaluation_s": evaluation,
+        "config": {k: getattr(config, k) for k in ("net_arch", "torch_threads", "batch_size", "gradient_steps")},
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=2000, help="timed learn steps per set-up")
+    parser.add_argument("--warmup", type=int, default=500, help="learn steps before timing")
+    parser.add_argument("--repeats", type=int, default=200, help="calls per timed part")
+    parser.add_argument("--demo-drops", type=int, default=300, help="library drops whose flights fill the buffer")
+    parser.add_argument("--eval-episodes", type=int, default=SACConfig().eval_episodes)
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args(argv)
+
+    demos = collect(dataclasses.replace(SACConfig(), demo_drops=args.demo_drops), progress=False, workers=1)
+    results = {}
+    for name, config in setups().items():
+        results[name] = r = measure(config, demos, args.steps, args.warmup, args.repeats, args.eval_episodes)
+        parts = ", ".join(f"{k} {v:.2f} ms" for k, v in r["part_ms"].items())
+        print(f"{name:32s} learn {r['learn_steps_per_s']:6.1f} steps/s | {parts} | evaluation {r['evaluation_s']:.1f} s")
+    names = list(results)
+    ratio = results[names[-1]]["learn_steps_per_s"] / results[names[0]]["learn_steps_per_s"]
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"setups": results, "ratio": ratio, "args": vars(args)}, indent=2, default=str))
+    print(f"sac_train_speed_ratio: {ratio:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
