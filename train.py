@@ -32,7 +32,7 @@ from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback,
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.monitor import Monitor
 
-from agents.demonstrations import load_or_collect
+from agents.demonstrations import library_seeds, load_or_collect
 from agents.evaluation import run_policy, summarize
 from agents.models import load_model, make_model, pretrain_actor
 from agents.replay import DemoReplayBuffer, add_to_buffer
@@ -344,6 +344,8 @@ def main(argv: list[str] | None = None) -> int:
             run_dir = args.out or Path("runs") / f"sac_{config.env_id}_seed{config.seed}_{stamp}"
             if (run_dir / "checkpoints").exists():
                 raise ValueError(f"{run_dir} already holds a run; use --resume {run_dir} or another --out")
+            if config.demo_drops and not config.demo_solve:
+                library_seeds(config)  # a missing or mismatched library: refused before the run folder exists
     except (ValueError, FileNotFoundError, json.JSONDecodeError) as err:
         print(f"train.py: error: {err}", file=sys.stderr)
         return 2

@@ -1,8 +1,11 @@
 """The repository's RL workspace: policies beside the expert, training and evaluation.
 
 * :class:`~agents.baselines.ZeroTorquePolicy`, :class:`~agents.baselines.RandomPolicy`: simple baselines;
-* SAC (stable-baselines3): its configuration in :mod:`agents.sac`, trained by ``train.py``, the shipped
-  model at :data:`agents.sac.PRETRAINED_MODEL`;
+* SAC (stable-baselines3): its configuration in :mod:`agents.sac`, the learners it can name (SAC,
+  TQC, CrossQ) in :mod:`agents.models`, the expert's demonstrations in :mod:`agents.demonstrations`
+  and :mod:`agents.replay`; trained by ``train.py``, the shipped model at
+  :data:`agents.sac.PRETRAINED_MODEL`;
+* behaviour cloning on the expert's Minari dataset: :mod:`agents.dataset`, :mod:`agents.bc`;
 * the optimal-control expert they are measured against ships with the package itself:
   :class:`twinbody_gym.expert.ExpertPolicy`.
 

@@ -45,7 +45,8 @@ class SACConfig:
     # The landing dominates the return: at the env's default weights (1/rad, 0.1 s/rad) full torque
     # through a whole fall costs as much as 1 rad of error, and SAC learned to stay still.
     env_kwargs: dict[str, Any] = field(default_factory=lambda: {"orientation_weight": 10.0, "velocity_weight": 1.0})
-    total_timesteps: int = 200_000
+    # 100,000 steps: 28.7 min on one core at two updates per step, demonstrations included (README).
+    total_timesteps: int = 100_000
     seed: int = 0
     n_envs: int = 1
     learning_rate: float = 3e-4
@@ -57,7 +58,8 @@ class SACConfig:
     # n-step returns carry the landing reward back faster than one-step TD (SB3's NStepReplayBuffer).
     n_steps: int = 1
     train_freq: int = 1
-    gradient_steps: int = 1
+    # Two updates per env step, with critic_layer_norm: the ablation's best (bench/sac_ablation.py).
+    gradient_steps: int = 2
     ent_coef: str | float = "auto"
     # 128-128: a gradient update costs 6.7 ms on one core against 10.9 ms at 256-256
     # (bench/sac_speed.py); most of the rest is SB3's per-update overhead, not arithmetic.
@@ -85,7 +87,7 @@ class SACConfig:
     algo: str = "sac"
     # LayerNorm after every hidden layer of the critics (RLPD, Ball et al. 2023): keeps the Q
     # values bounded on actions the demonstrations never took, so more updates per step pay.
-    critic_layer_norm: bool = False
+    critic_layer_norm: bool = True
     # Networks see the observation without its yaw for face targets (agents.models.YawInvariantExtractor).
     yaw_invariant: bool = False
     # Epochs of behaviour cloning of the actor on the demonstrations before the first RL update.
@@ -116,7 +118,8 @@ class SACConfig:
             )
         if self.critic_layer_norm and self.algo != "sac":
             raise ValueError(
-                f"critic_layer_norm is for algo 'sac' (TQC and CrossQ have critics of their own), got {self.algo!r}"
+                f"critic_layer_norm is for algo 'sac' (TQC and CrossQ have critics of their own), got "
+                f"{self.algo!r}: set critic_layer_norm=False"
             )
         if self.demo_drops < 0:
             raise ValueError(f"demo_drops must be >= 0, got {self.demo_drops!r}")

@@ -3,26 +3,29 @@
 Reads the periodic evaluations that ``train.py`` writes (``eval/landing.npz``: the same fixed drops
 at every evaluation) from one run folder per seed, and plots the mean and the spread across seeds.
 
-    python train.py --seed 1 --out runs/d300_s1      # one run per seed (seed 0: the shipped run)
+    python train.py --seed 1 --out runs/final/seed1      # one run per seed (seed 0: the shipped run)
     python evaluate.py --policies expert --seed 1000000 --episodes 100 --no-cases \\
         --json bench/results/expert_eval_drops.json   # the expert on the same evaluation drops
-    python bench/learning.py runs/d300_s0 runs/d300_s1 runs/d300_s2 --plot docs/learning.png \\
+    python bench/learning.py runs/final/seed0 runs/final/seed1 runs/final/seed2 --plot docs/learning.png \\
         --json bench/results/learning.json --expert-report bench/results/expert_eval_drops.json \\
-        --label "300 demonstration drops (default)" \\
-        --compare runs/shipped runs/seed1 runs/seed2 --compare-label "100 demonstration drops"
+        --label "0.5.0 default" --compare-json bench/results/learning_0.3.0.json --compare-label "0.3.0 default"
 
-``--compare`` draws another configuration's runs in grey beside them. With the expert's report on
-the evaluation drops (``--expert-report``) the last line is the ratio of SAC's final success rate
-(mean over seeds) to the expert's; otherwise SAC's final success rate.
+``--compare`` draws another configuration's runs in grey beside them (``--compare-json``: the
+runs of an earlier ``--json`` of this bench, such as ``bench/results/learning_0.3.0.json``). With
+the expert's report on the evaluation drops (``--expert-report``) the last line is the ratio of
+SAC's final success rate (mean over seeds) to the expert's; otherwise SAC's final success rate.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents.sac import SACConfig
 from twinbody_gym.plotting import pyplot
@@ -109,13 +112,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--compare", nargs="+", type=Path, default=[], metavar="RUN", help="another configuration's runs"
     )
+    parser.add_argument(
+        "--compare-json", type=Path, default=None, metavar="FILE", help="or the runs of an earlier --json of this bench"
+    )
     parser.add_argument("--compare-label", default="", help="its name in the figure")
     parser.add_argument("--label", default="SAC", help="the name of the runs in the figure")
     args = parser.parse_args(argv)
     try:
         data = curves(args.runs)
         compare = curves(args.compare) if args.compare else None
-    except FileNotFoundError as err:
+        if args.compare_json:
+            compare = json.loads(args.compare_json.read_text())["runs"]
+    except (FileNotFoundError, KeyError, json.JSONDecodeError) as err:
         raise SystemExit(f"learning.py: error: {err}") from None
     config = SACConfig.load(args.runs[0])
     expert_rate = None

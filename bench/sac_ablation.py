@@ -1,17 +1,17 @@
 """The ablation that decides train.py's default: arms of SACConfig changes, seeds, same drops.
 
 Every run is ``python train.py`` in a process of its own (one core each, ``--workers`` at a
-time) with the arm's changes to the default configuration, evaluated every ``--eval-freq`` steps
+time) with the arm's changes to the screen's base (``BASE``), evaluated every ``--eval-freq`` steps
 on the same drops (``SACConfig.eval_seed`` and up). A finished run (``final_eval.json``) is
 skipped, an interrupted one resumed (``train.py --resume``), so the bench can be stopped and
 started again. After each run the arm's results are written to ``<--json-dir>/<arm>.json``
 (per seed: the evaluations' steps, wall clock and success, the final evaluation).
 
-    python bench/sac_ablation.py --arms default,demos_300 --seeds 0,1 --timesteps 30000
-    python bench/sac_ablation.py --plot docs/ablation.png     # redraw from the JSON files alone
+    python bench/sac_ablation.py --arms base,demos_300 --seeds 0,1 --timesteps 40000
+    python bench/sac_ablation.py --plot docs/ablation.png     # redraw (and tabulate) from the JSON files alone
 
-Last line: ``ablation_best_to_default: X`` (the best arm's mean final success over the default
-arm's, same budget, among the arms in this call; 1.0 if the default is best).
+Last line: ``ablation_best_to_base: X`` (the best arm's score over the base arm's, same budget,
+among the arms in this call; the score is the success over each seed's last two evaluations).
 """
 
 from __future__ import annotations
@@ -32,9 +32,12 @@ sys.path.insert(0, str(ROOT))
 
 from agents.sac import SACConfig  # noqa: E402
 
-#: Each arm: changes to the default SACConfig (the README's ablation table says what each tests).
+#: The screen's base: SACConfig() as it was before this ablation chose its default (plain critics,
+#: one update per step); every arm is a change to it.
+BASE: dict = {"critic_layer_norm": False, "gradient_steps": 1}
+#: Each arm: changes to BASE (docs/results.md says what each tests).
 ARMS: dict[str, dict] = {
-    "default": {},
+    "base": {},
     "yaw_invariant": {"yaw_invariant": True},  # networks see the observation without its yaw
     "net_256": {"net_arch": [256, 256]},  # 0.3.0's networks
     "demos_300": {"demo_drops": 300},  # the library's first 300 drops instead of all 3,000
@@ -61,7 +64,7 @@ def run_one(arm: str, seed: int, args: argparse.Namespace) -> Path:
     if (run / "checkpoints").exists():
         argv = ["--resume", str(run), "--timesteps", str(args.timesteps)]
     else:
-        values = {**SACConfig().to_dict(), **ARMS[arm], "seed": seed, "total_timesteps": args.timesteps}
+        values = {**SACConfig().to_dict(), **BASE, **ARMS[arm], "seed": seed, "total_timesteps": args.timesteps}
         values.update(eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, checkpoint_freq=args.eval_freq)
         config = SACConfig.from_dict(values)
         run.mkdir(parents=True, exist_ok=True)
@@ -71,7 +74,9 @@ def run_one(arm: str, seed: int, args: argparse.Namespace) -> Path:
         argv = ["--config", str(config_file), "--out", str(run)]
     log = run.parent / f"seed{seed}.log"
     with open(log, "a") as out:
-        subprocess.run([sys.executable, str(ROOT / "train.py"), *argv, "--no-progress"], stdout=out, stderr=out, check=True)
+        subprocess.run(
+            [sys.executable, str(ROOT / "train.py"), *argv, "--no-progress"], stdout=out, stderr=out, check=True
+        )
     return run
 
 
@@ -106,6 +111,12 @@ def arm_results(arm: str, args: argparse.Namespace) -> dict:
             "demo_seconds": float(demos["seconds"]) if demos is not None else 0.0,
         }
     return {"arm": arm, "changes": ARMS[arm], "timesteps": args.timesteps, "seeds": seeds}
+
+
+def score(result: dict) -> float:
+    """An arm's figure of merit: success over the last two evaluations of every seed (200 drop
+    landings per seed rather than 100: half the binomial noise of the last one alone)."""
+    return float(np.mean([np.mean(s["success"][-2:]) for s in result["seeds"].values()]))
 
 
 def plot(results: list[dict], path: Path) -> None:
@@ -143,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--arms", default=",".join(ARMS), help=f"comma-separated, of: {', '.join(ARMS)}")
     parser.add_argument("--seeds", default="0,1")
-    parser.add_argument("--timesteps", type=int, default=30_000)
+    parser.add_argument("--timesteps", type=int, default=40_000)
     parser.add_argument("--eval-freq", type=int, default=5_000)
     parser.add_argument("--eval-episodes", type=int, default=100)
     parser.add_argument("--workers", type=int, default=2, help="runs at a time (one core each)")
@@ -154,8 +165,19 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.plot:
         results = [json.loads(p.read_text()) for p in sorted(args.json_dir.glob("*.json"))]
+        results.sort(key=score, reverse=True)
         plot(results, args.plot)
+        print("| arm | change to the base | score | final success, seeds 0 / 1 | wall clock per run |")
+        print("| --- | --- | --- | --- | --- |")
+        for r in results:
+            runs = list(r["seeds"].values())
+            change = ", ".join(f"`{k}={v}`" for k, v in r["changes"].items()) or "-"
+            finals = " / ".join(f"{s['final_success']:.0%}" for s in runs)
+            wall = np.mean([s["wall_time_s"][-1] for s in runs]) / 60
+            print(f"| {r['arm']} | {change} | {score(r):.1%} | {finals} | {wall:.1f} min |")
         print(f"wrote {args.plot} from {len(results)} arms")
+        by_arm = {r["arm"]: score(r) for r in results}
+        print(f"ablation_best_to_base: {max(by_arm.values()) / by_arm['base']:.3f}")
         return 0
     arms = args.arms.split(",")
     unknown = sorted(set(arms) - set(ARMS))
@@ -179,13 +201,15 @@ def main(argv: list[str] | None = None) -> int:
     finals = {}
     for arm in arms:
         result = arm_results(arm, args)
-        values = [s["final_success"] for s in result["seeds"].values()]
-        finals[arm] = float(np.mean(values))
-        print(f"{arm:20s} final success {finals[arm]:.1%} (seeds: {', '.join(f'{v:.0%}' for v in values)})")
+        runs = list(result["seeds"].values())
+        finals[arm] = score(result)
+        last = ", ".join(f"{r['final_success']:.0%}" for r in runs)
+        wall = np.mean([r["wall_time_s"][-1] for r in runs]) / 60
+        print(f"{arm:20s} score {finals[arm]:.1%}; final success {last}; wall clock {wall:.1f} min")
     best = max(finals, key=finals.get)
-    base = finals.get("default", np.nan)
+    base = finals.get("base", np.nan)
     print(f"best arm: {best}")
-    print(f"ablation_best_to_default: {finals[best] / base if base else float('nan'):.3f}")
+    print(f"ablation_best_to_base: {finals[best] / base if base else float('nan'):.3f}")
     return 0
 
 

@@ -3,19 +3,21 @@
 For each set-up, in this one process and on the same demonstrations (the solved drops among the
 shipped library's first ``--demo-drops``), after ``--warmup`` steps of ``learn``:
 
-* ``learn``: env steps per second of ``model.learn`` (one gradient step per env step, as trained);
+* ``learn``: env steps per second of ``model.learn`` with the set-up's updates per step, and the
+  gradient updates per second that makes;
 * the parts of one step, each timed alone over ``--repeats`` calls: the policy's action
   (``predict``), the training env's step, a replay batch (``sample``), one gradient update
   (``train(1)``);
 * ``evaluation``: seconds of one periodic evaluation (``--eval-episodes`` drops, deterministic).
 
-Set-ups: ``0.3.0`` (256-256 networks, torch's default threads: all cores), then each change alone
-and together (today's default, ``SACConfig()``). Since a run of the default configuration uses
-one core, the others are left idle during the measurement.
+Set-ups: ``0.3.0`` (256-256 networks, torch's default threads: all cores, one update per step),
+then one change after another up to today's default (``SACConfig()``: 128-128, one thread,
+LayerNorm critics, two updates per step). Leave the other cores idle during the measurement.
 
     python bench/sac_speed.py [--steps 2000] [--json bench/results/sac_speed.json]
 
-Last line: ``sac_train_speed_ratio: X`` (the default's learn steps/s over 0.3.0's, same run).
+Last line: ``sac_updates_per_s_ratio: X`` (the default's gradient updates per second over 0.3.0's,
+same run); the line before gives the same ratio in env steps per second.
 """
 
 from __future__ import annotations
@@ -41,16 +43,16 @@ from agents.sac import FixedDrops, SACConfig, eval_seeds, make_training_env
 def setups() -> dict[str, SACConfig]:
     default = SACConfig()
     cores = th.get_num_threads()
-    old = dataclasses.replace(default, net_arch=[256, 256], torch_threads=cores, gradient_steps=1, train_freq=1)
+    old = dataclasses.replace(
+        default, net_arch=[256, 256], torch_threads=cores, critic_layer_norm=False, gradient_steps=1
+    )
+    plain_128 = dataclasses.replace(old, torch_threads=1, net_arch=[128, 128])
     return {
-        f"0.3.0 (256-256, {cores} threads)": old,
+        f"0.3.0: 256-256, {cores} threads, 1 update/step": old,
         "256-256, 1 thread": dataclasses.replace(old, torch_threads=1),
-        f"{default.net_arch[0]}-{default.net_arch[1]}, {cores} threads": dataclasses.replace(
-            default, torch_threads=cores
-        ),
-        "128-128, 1 thread": dataclasses.replace(old, torch_threads=1, net_arch=[128, 128]),
-        "64-64, 1 thread": dataclasses.replace(old, torch_threads=1, net_arch=[64, 64]),
-        "default (SACConfig())": default,
+        "128-128, 1 thread": plain_128,
+        "128-128, 1 thread, LayerNorm critics": dataclasses.replace(plain_128, critic_layer_norm=True),
+        "default: + 2 updates/step": default,
     }
 
 
@@ -105,6 +107,7 @@ def measure(config: SACConfig, demos: dict, steps: int, warmup: int, repeats: in
     evaluation = time.perf_counter() - start
     return {
         "learn_steps_per_s": learn_rate,
+        "updates_per_s": learn_rate * config.gradient_steps / config.train_freq,
         "part_ms": {k: 1e3 * v for k, v in parts.items()},
         "evaluation_s": evaluation,
         "config": {k: getattr(config, k) for k in ("net_arch", "torch_threads", "batch_size", "gradient_steps")},
@@ -126,13 +129,17 @@ def main(argv: list[str] | None = None) -> int:
     for name, config in setups().items():
         results[name] = r = measure(config, demos, args.steps, args.warmup, args.repeats, args.eval_episodes)
         parts = ", ".join(f"{k} {v:.2f} ms" for k, v in r["part_ms"].items())
-        print(f"{name:32s} learn {r['learn_steps_per_s']:6.1f} steps/s | {parts} | evaluation {r['evaluation_s']:.1f} s")
-    names = list(results)
-    ratio = results[names[-1]]["learn_steps_per_s"] / results[names[0]]["learn_steps_per_s"]
+        rates = f"{r['learn_steps_per_s']:6.1f} env steps/s, {r['updates_per_s']:6.1f} updates/s"
+        print(f"{name:40s} {rates} | {parts} | evaluation {r['evaluation_s']:.1f} s")
+    first, last = results[next(iter(results))], results[list(results)[-1]]
+    steps_ratio = last["learn_steps_per_s"] / first["learn_steps_per_s"]
+    ratio = last["updates_per_s"] / first["updates_per_s"]
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"setups": results, "ratio": ratio, "args": vars(args)}, indent=2, default=str))
-    print(f"sac_train_speed_ratio: {ratio:.3f}")
+        payload = {"setups": results, "updates_ratio": ratio, "env_steps_ratio": steps_ratio, "args": vars(args)}
+        args.json.write_text(json.dumps(payload, indent=2, default=str))
+    print(f"default / 0.3.0 in env steps per second: {steps_ratio:.3f}")
+    print(f"sac_updates_per_s_ratio: {ratio:.3f}")
     return 0
 
 

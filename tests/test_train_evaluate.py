@@ -215,6 +215,10 @@ def test_config_round_trip_and_errors(tmp_path: Path) -> None:
         SACConfig(total_timesteps=0)
     with pytest.raises(ValueError, match="gamma"):
         SACConfig(gamma=1.5)
+    with pytest.raises(ValueError, match="algo must be one of sac, tqc, crossq, got 'ppo'"):
+        SACConfig(algo="ppo")
+    with pytest.raises(ValueError, match=r"critic_layer_norm is for algo 'sac'.*set critic_layer_norm=False"):
+        SACConfig(algo="tqc")
 
 
 def test_rl_zoo3_trains_and_enjoys_the_env(tmp_path: Path) -> None:
@@ -432,7 +436,7 @@ def test_a_missing_or_mismatched_demo_library_is_one_line_and_exit_2(
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("train.py: error: ")
     assert re.search(message, err), err
-    assert not (tmp_path / "run" / "checkpoints").exists()
+    assert not (tmp_path / "run").exists()
 
 
 def test_clearance_shaping_is_potential_based() -> None:
@@ -460,7 +464,7 @@ def test_clearance_shaping_is_potential_based() -> None:
 @pytest.mark.parametrize("algo", ["tqc", "crossq"])
 def test_tqc_and_crossq_train_and_resume(tmp_path: Path, algo: str) -> None:
     config = SACConfig(
-        algo=algo, total_timesteps=200, learning_starts=100, batch_size=16, net_arch=[16, 16],
+        algo=algo, critic_layer_norm=False, total_timesteps=200, learning_starts=100, batch_size=16, net_arch=[16, 16],
         demo_drops=2, eval_freq=100, eval_episodes=1, checkpoint_freq=100,
     )  # fmt: skip
     (tmp_path / "cfg").mkdir()
