@@ -61,7 +61,7 @@ class SACConfig:
     # Two updates per env step, with critic_layer_norm: the ablation's best (bench/sac_ablation.py).
     gradient_steps: int = 2
     ent_coef: str | float = "auto"
-    # 128-128: a gradient update costs 6.7 ms on one core against 10.9 ms at 256-256
+    # 128-128: a gradient update costs 6.1 ms on one core against 10.8 ms at 256-256
     # (bench/sac_speed.py); most of the rest is SB3's per-update overhead, not arithmetic.
     net_arch: list[int] = field(default_factory=lambda: [128, 128])
     # Training-only reward terms (TrainingReward below); the env's own reward stays as documented.

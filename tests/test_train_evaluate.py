@@ -5,6 +5,7 @@ Tiny step counts only: learning quality is measured in bench/, not here.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import re
@@ -115,7 +116,12 @@ def test_resume_continues_the_step_count(short_run: Path, tmp_path: Path) -> Non
 def test_ctrl_c_saves_and_resumes(tmp_path: Path) -> None:
     run = tmp_path / "run"
     cmd = [sys.executable, str(ROOT / "train.py"), "--timesteps", "100000", "--out", str(run), *TINY]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # A shell's background job inherits SIGINT ignored, and Python then keeps it ignored: restore
+    # the default in the child so that this test means the same wherever it is started.
+    restore = functools.partial(signal.signal, signal.SIGINT, signal.SIG_DFL)
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=restore
+    )
     monitor = run / "0.monitor.csv"
     deadline = time.time() + 120
     while time.time() < deadline and not (monitor.exists() and len(monitor.read_text().splitlines()) > 6):
