@@ -31,6 +31,15 @@ ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--eval-freq", "150", "--eval-episodes", "2", "--demo-drops", "0", "--no-progress"]
 
 
+def train_config(config: SACConfig, tmp_path: Path) -> Path:
+    """``train.py --config`` of ``config`` into ``tmp_path/run``; returns the run folder."""
+    (tmp_path / "cfg").mkdir()
+    config.save(tmp_path / "cfg")
+    run = tmp_path / "run"
+    assert train.main(["--config", str(tmp_path / "cfg" / "config.json"), "--out", str(run), "--no-progress"]) == 0
+    return run
+
+
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory) -> Path:
     """A 300-step train.py run (no gradient step yet: learning starts later)."""
@@ -363,10 +372,7 @@ def test_the_default_training_path_mixes_demonstrations_and_resumes_with_them(tm
         total_timesteps=300, learning_starts=100, batch_size=16, net_arch=[16, 16],
         demo_drops=4, eval_freq=150, eval_episodes=1, checkpoint_freq=150,
     )  # fmt: skip
-    (tmp_path / "cfg").mkdir()
-    config.save(tmp_path / "cfg")
-    run = tmp_path / "run"
-    assert train.main(["--config", str(tmp_path / "cfg" / "config.json"), "--out", str(run), "--no-progress"]) == 0
+    run = train_config(config, tmp_path)
     demos = np.load(run / demonstrations.DEMO_FILE)
     solved_at = (run / demonstrations.DEMO_FILE).stat().st_mtime_ns
 
@@ -473,10 +479,7 @@ def test_tqc_and_crossq_train_and_resume(tmp_path: Path, algo: str) -> None:
         algo=algo, critic_layer_norm=False, total_timesteps=200, learning_starts=100, batch_size=16, net_arch=[16, 16],
         demo_drops=2, eval_freq=100, eval_episodes=1, checkpoint_freq=100,
     )  # fmt: skip
-    (tmp_path / "cfg").mkdir()
-    config.save(tmp_path / "cfg")
-    run = tmp_path / "run"
-    assert train.main(["--config", str(tmp_path / "cfg" / "config.json"), "--out", str(run), "--no-progress"]) == 0
+    run = train_config(config, tmp_path)
     assert train.main(["--resume", str(run), "--timesteps", "300", "--no-progress"]) == 0
     from agents.models import ALGO_CLASSES
 
