@@ -73,17 +73,28 @@ def _expert_episodes(config: SACConfig, jit: bool, library: str, seeds: list[int
     return episodes
 
 
-def collect(config: SACConfig, progress: bool = True, workers: int | None = None) -> dict[str, np.ndarray]:
-    """The expert's flights of the run's demonstration drops; stacked transitions and per-step success.
+def demo_seeds(config: SACConfig) -> list[int]:
+    """The run's demonstration drops: ``demo_drops`` new seeds with ``demo_solve``, else the
+    library's (:func:`library_seeds`, which refuses a missing or mismatched library)."""
+    if config.demo_solve:
+        return [config.demo_seed + i for i in range(config.demo_drops)]
+    return library_seeds(config)
+
+
+def collect(
+    config: SACConfig, progress: bool = True, workers: int | None = None, seeds: list[int] | None = None
+) -> dict[str, np.ndarray]:
+    """The expert's flights of the run's demonstration drops (``seeds``, default
+    :func:`demo_seeds`); stacked transitions and per-step success.
 
     The drops are shared among ``workers`` processes (default: one per CPU core, at most 8); each
     flight is deterministic, so the result does not depend on how many there are.
     """
+    seeds = demo_seeds(config) if seeds is None else seeds
     if config.demo_solve:
-        seeds, library = [config.demo_seed + i for i in range(config.demo_drops)], "default"
-        jit = len(seeds) >= JIT_MIN_SOLVES
+        library, jit = "default", len(seeds) >= JIT_MIN_SOLVES
     else:
-        seeds, library, jit = library_seeds(config), str(library_path(config)), False  # stored plans: no solve
+        library, jit = str(library_path(config)), False  # stored plans: no solve
     work = functools.partial(_expert_episodes, config, jit, library)
     episodes = map_chunks(
         work, seeds, workers or default_workers(len(seeds)), chunk=25, desc="expert demos", progress=progress
@@ -98,23 +109,22 @@ def load_or_collect(config: SACConfig, run_dir: Path, progress: bool = True) -> 
 
     Besides the transitions, ``seconds`` holds the wall time the collection took.
     """
-    if not config.demo_solve:
-        library_seeds(config)  # a missing or mismatched library is refused before anything else
+    seeds = demo_seeds(config)  # a missing or mismatched library is refused before anything else
     path = run_dir / DEMO_FILE
-    key = _fingerprint(config)
+    key = fingerprint(config)
     if path.exists():
         with np.load(path) as saved:
             if "config" in saved and str(saved["config"]) == key:
                 return {k: saved[k] for k in (*_FIELDS, "seconds") if k in saved}
         raise ValueError(f"{path} was collected with another configuration; delete it to collect anew")
     started = time.time()
-    demos = collect(config, progress)
+    demos = collect(config, progress, seeds=seeds)
     demos["seconds"] = np.array(time.time() - started)  # the expert's share of the run's wall clock
     np.savez_compressed(path, config=np.array(key), **demos)
     return demos
 
 
-def _fingerprint(config: SACConfig) -> str:
+def fingerprint(config: SACConfig) -> str:
     """What decides the demonstrations: the drops, the library file's content and the training reward."""
     fields = (
         "env_id", "env_kwargs", "shaping_weight", "success_bonus", "contact_penalty", "clearance_weight", "gamma",

@@ -83,9 +83,9 @@ def run_one(arm: str, seed: int, args: argparse.Namespace) -> Path:
 def reuse_demonstrations(config: SACConfig, run: Path, root: Path) -> None:
     """Copy the demonstrations of an earlier run collected for the same drops and reward (they
     are deterministic), so that each run does not fly them again."""
-    from agents.demonstrations import DEMO_FILE, _fingerprint
+    from agents.demonstrations import DEMO_FILE, fingerprint
 
-    key = _fingerprint(config)
+    key = fingerprint(config)
     for path in root.glob(f"*/seed*/{DEMO_FILE}"):
         with np.load(path) as saved:
             if str(saved["config"]) == key:

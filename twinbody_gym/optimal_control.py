@@ -18,11 +18,11 @@ the R-body 1 mm above the L-body's lowest point in the world frame): a landing n
 far more drops can reach it (``docs/paper-reading.md`` section 3).
 
 Cascade (:data:`STAGES`). A drop the plan library holds is served from it, solved with the same
-settings (the same plan, no solve). Any other drop is tried from a given warm start, then from the plan library's
-neighbours, then by the soft problem (the terminal residuals as a penalty) from rest, a stiffer
-soft problem (continuation) and hinge loops inside the hinge ranges, each followed by the hard
-problem, and last the hard problem with the criterion's thinnest margins; it stops at the first
-plan inside the terminal set, and records which stage made it.
+settings (the same plan, no solve). Any other drop is tried from a given warm start, then from the
+plan library's neighbours, then by the soft problem (the terminal residuals as a penalty) from
+rest, a stiffer soft problem (continuation) and hinge loops inside the hinge ranges, each followed
+by the hard problem, and last the hard problem with the criterion's thinnest margins; it stops at
+the first plan inside the terminal set, and records which stage made it.
 
 Weights. The paper's weights are non-dimensional "acceptable levels", printed as diag(1/J) and
 diag(1/K) (Tables II-III). With ``t* = ω0 t``, ``ω0 = sqrt(τmax / (I_m π))`` (Eq. 15-17),
