@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 TORCH ?= torch==2.13.0
 export MUJOCO_GL ?= egl
 
-.PHONY: setup train evaluate demo test wheel-check library bench clean
+.PHONY: setup train dagger evaluate demo test wheel-check library bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,10 @@ setup: $(VENV)/.installed
 # The main job: SAC with the default configuration (agents/sac.py), into a fresh folder under runs/.
 train: setup
 	$(PY) train.py
+
+# DAgger with the expert as labeller on the shipped library's solved drops (the shipped policy's recipe).
+dagger: setup
+	$(PY) -m agents.dagger --out runs/dagger
 
 # The landing report of the shipped policy against the expert and the baselines (README's table).
 evaluate: setup

@@ -1,6 +1,6 @@
 """The landing report: every chosen policy on the same drops, side by side.
 
-    python evaluate.py                                   # shipped SAC, expert, BC, zero, random; 200 drops
+    python evaluate.py                                   # shipped SAC, DAgger, expert, BC, zero, random; 200 drops
     python evaluate.py --model runs/X/model.zip --policies sac,zero --episodes 50 --json report.json
     python evaluate.py --plots docs/report                # PNG figures too
 
@@ -26,8 +26,9 @@ import twinbody_gym
 from agents.baselines import RandomPolicy, ZeroTorquePolicy
 from agents.evaluation import Trajectory, run_episode, run_policy, summarize
 from agents.sac import PRETRAINED_MODEL
+from twinbody_gym.seeds import REPORT_SEED
 
-POLICIES = ("sac", "expert", "bc", "zero", "random")
+POLICIES = ("sac", "dagger", "expert", "bc", "zero", "random")
 CASE_ENVS = {1: "TwinBody-Case1-v0", 2: "TwinBody-Case2-v0"}
 #: The report's drops: env.reset(seed=SEED + i), i < DEFAULT_EPISODES (seed 0 by default).
 DEFAULT_EPISODES = 200
@@ -45,12 +46,17 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--bc-model", type=Path, default=None, help="behaviour-cloning model .pt (default: the shipped one)"
     )
+    parser.add_argument(
+        "--dagger-model", type=Path, default=None, help="DAgger model .pt (default: the shipped one)"
+    )
     parser.add_argument("--policies", default=",".join(POLICIES), help=f"comma-separated, from {', '.join(POLICIES)}")
     parser.add_argument("--env", default="TwinBody-v0", help="env id of the drops (default TwinBody-v0)")
     parser.add_argument(
         "--episodes", type=int, default=DEFAULT_EPISODES, help=f"number of drops (default {DEFAULT_EPISODES})"
     )
-    parser.add_argument("--seed", type=int, default=0, help="drop i is reset(seed=SEED + i) (default 0)")
+    parser.add_argument(
+        "--seed", type=int, default=REPORT_SEED, help=f"drop i is reset(seed=SEED + i) (default {REPORT_SEED})"
+    )
     parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the full report here")
     parser.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write PNG figures here")
     parser.add_argument("--no-cases", action="store_true", help="skip the paper's two cases")
@@ -84,16 +90,25 @@ def load_sac(path: Path | None):
     try:
         configs = [path.with_suffix(".config.json"), path.parent / CONFIG_FILE, path.parent.parent / CONFIG_FILE]
         config = next((SACConfig.read(c) for c in configs if c.is_file()), SACConfig())
-        return load_model(config, path, device="cpu")
+        model = load_model(config, path, device="cpu")
+        if config.residual_of is None:
+            return model
+        from agents.residual import ResidualPolicy, load_imitation
+
+        return ResidualPolicy(load_imitation(config.residual_of), model, config.residual_scale)
     except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError, OSError) as err:
         raise UsageError(f"cannot read model file {path}: {type(err).__name__}: {err}") from None
 
 
-def load_bc(path: Path | None):
+def load_imitation(name: str, path: Path | None):
+    """The behaviour-cloning (``"bc"``) or DAgger (``"dagger"``) policy at ``path`` (default: the
+    shipped one); a missing file or one of another kind is a :class:`UsageError`."""
     from agents.bc import PRETRAINED_BC, BCPolicy
+    from agents.dagger import PRETRAINED_DAGGER, DAggerPolicy
 
+    cls, shipped = {"bc": (BCPolicy, PRETRAINED_BC), "dagger": (DAggerPolicy, PRETRAINED_DAGGER)}[name]
     try:
-        return BCPolicy.load(PRETRAINED_BC if path is None else path)
+        return cls.load(shipped if path is None else path)
     except ValueError as err:
         raise UsageError(str(err)) from None
 
@@ -117,7 +132,8 @@ def make_policy(name: str, env: gym.Env, learned: dict[str, Any], drops: int = 1
 
 def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
     sac = load_sac(args.model) if "sac" in names else None
-    learned = {"sac": sac, "bc": load_bc(args.bc_model) if "bc" in names else None}
+    learned = {"sac": sac}
+    learned.update({n: load_imitation(n, getattr(args, f"{n}_model")) for n in ("bc", "dagger") if n in names})
     env = gym.make(args.env)
     seeds = list(range(args.seed, args.seed + args.episodes))
     # The expert first: the other policies' energy ratios are taken against it.
@@ -132,7 +148,10 @@ def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
         "seed": args.seed,
         "episodes": args.episodes,
         "model": None if sac is None else str(args.model or f"agents/pretrained/{PRETRAINED_MODEL.name}"),
-        "bc_model": None if learned["bc"] is None else str(args.bc_model or "agents/pretrained/bc_TwinBody-v0.pt"),
+        "bc_model": None if "bc" not in learned else str(args.bc_model or "agents/pretrained/bc_TwinBody-v0.pt"),
+        "dagger_model": None
+        if "dagger" not in learned
+        else str(args.dagger_model or "agents/pretrained/dagger_TwinBody-v0.pt"),
         "policies": {n: summarize(records[n], expert) for n in names},
         "drops": [r.to_dict() for n in names for r in records[n]],
     }
@@ -199,7 +218,7 @@ def write_outputs(report: dict[str, Any], args: argparse.Namespace) -> None:
         args.plots.mkdir(parents=True, exist_ok=True)
         plot_summary(report, args.plots / "success_energy.png")
         for case, by_policy in trajectories.items():
-            shown = {n: (t, report["cases"][case][n]) for n, t in by_policy.items() if n in ("sac", "expert")}
+            shown = {n: (t, report["cases"][case][n]) for n, t in by_policy.items() if n in ("sac", "dagger", "expert")}
             if shown:
                 plot_case(shown, args.plots / f"{case}.png", f"{case}: {' vs '.join(shown)}")
         print(f"figures: {args.plots}")

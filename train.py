@@ -26,7 +26,6 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
@@ -36,7 +35,8 @@ from agents.demonstrations import library_seeds, load_or_collect
 from agents.evaluation import run_policy, summarize
 from agents.models import load_model, make_model, pretrain_actor
 from agents.replay import DemoReplayBuffer, add_to_buffer
-from agents.sac import FixedDrops, SACConfig, eval_seeds, make_training_env
+from agents.residual import load_imitation, residual_demonstrations
+from agents.sac import FixedDrops, SACConfig, eval_seeds, make_env, make_training_env
 
 CHECKPOINT_PREFIX = "sac"
 _CHECKPOINT = re.compile(rf"{CHECKPOINT_PREFIX}_(\d+)_steps\.zip$")
@@ -182,6 +182,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--demo-solve", action="store_true", help="solve --demo-drops new drops instead of flying library plans"
     )
+    parser.add_argument(
+        "--residual-of",
+        default=None,
+        metavar="POLICY",
+        help="learn a residual on this imitation policy: 'dagger' (the shipped one) or a BC/DAgger .pt file",
+    )
     parser.add_argument("--config", type=Path, default=None, help="start from this config.json instead of the defaults")
     parser.add_argument("--out", type=Path, default=None, help="run folder (default a fresh one under runs/)")
     parser.add_argument("--resume", type=Path, default=None, metavar="DIR", help="continue the run in DIR")
@@ -200,6 +206,7 @@ def build_config(args: argparse.Namespace) -> SACConfig:
         "demo_drops": args.demo_drops,
         "demo_library": args.demo_library,
         "demo_solve": args.demo_solve or None,
+        "residual_of": args.residual_of,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if args.resume is None:
@@ -216,7 +223,7 @@ def build_config(args: argparse.Namespace) -> SACConfig:
 
 
 def make_eval_env(config: SACConfig) -> FixedDrops:
-    return FixedDrops(gym.make(config.env_id, **config.env_kwargs), eval_seeds(config))
+    return FixedDrops(make_env(config), eval_seeds(config))
 
 
 def train(config: SACConfig, run_dir: Path, resume: bool, progress: bool = True) -> int:
@@ -253,6 +260,8 @@ def train(config: SACConfig, run_dir: Path, resume: bool, progress: bool = True)
                 print(f"train.py: error: {err}", file=sys.stderr)
                 return 2
             demo_seconds = float(demos.get("seconds", 0.0))
+            if config.residual_of is not None:
+                demos = residual_demonstrations(demos, load_imitation(config.residual_of), config.residual_scale)
             buffer = model.replay_buffer
             added = buffer.set_demonstrations(demos) if symmetric else add_to_buffer(buffer, demos)
             landings = int(demos["success"].sum())
@@ -328,8 +337,7 @@ def train(config: SACConfig, run_dir: Path, resume: bool, progress: bool = True)
 
 def final_evaluation(model, config: SACConfig) -> dict:
     """The final model on the evaluation drops, in the run's own env."""
-    env = gym.make(config.env_id, **config.env_kwargs)
-    return summarize(run_policy(env, model, eval_seeds(config), name="sac", progress=False))
+    return summarize(run_policy(make_env(config), model, eval_seeds(config), name="sac", progress=False))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -346,6 +354,8 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError(f"{run_dir} already holds a run; use --resume {run_dir} or another --out")
             if config.demo_drops and not config.demo_solve:
                 library_seeds(config)  # a missing or mismatched library: refused before the run folder exists
+            if config.residual_of is not None:
+                load_imitation(config.residual_of)  # likewise a missing imitation policy
     except (ValueError, FileNotFoundError, json.JSONDecodeError) as err:
         print(f"train.py: error: {err}", file=sys.stderr)
         return 2

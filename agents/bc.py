@@ -37,7 +37,16 @@ def mlp(sizes: list[int]) -> nn.Sequential:
 
 
 class BCPolicy(nn.Module):
-    """The cloned policy, with stable-baselines3's ``predict`` call."""
+    """The cloned policy, with stable-baselines3's ``predict`` call.
+
+    ``obs_mean, obs_std`` normalise the network's input (here the observation itself; subclasses
+    such as :class:`agents.dagger.DAggerPolicy` feed it features of the observation instead).
+    """
+
+    #: What the saved file says the policy is; :meth:`load` refuses a file of another kind.
+    KIND = "bc"
+    #: The policy's name in messages.
+    LABEL = "BC"
 
     def __init__(self, obs_mean: np.ndarray, obs_std: np.ndarray, hidden: list[int], meta: dict[str, Any]) -> None:
         super().__init__()
@@ -59,25 +68,81 @@ class BCPolicy(nn.Module):
     def save(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         state = {k: v for k, v in self.state_dict().items()}
-        payload = {"state_dict": state, "hidden": self.hidden, "meta": self.meta}
+        payload = {"state_dict": state, "hidden": self.hidden, "meta": {**self.meta, "kind": self.KIND}}
         tmp = path.with_name(path.name + ".tmp")
         th.save(payload, tmp)
         tmp.replace(path)
 
     @classmethod
     def load(cls, path: str | Path) -> BCPolicy:
-        """A saved policy; ValueError (one line) if the file is missing or not one."""
+        """A saved policy; ValueError (one line) if the file is missing, not one, or of another kind."""
         path = Path(path)
+        name = cls.LABEL
         try:
             payload = th.load(path, map_location="cpu", weights_only=True)
-            state = payload["state_dict"]
-            policy = cls(state["obs_mean"].numpy(), state["obs_std"].numpy(), payload["hidden"], payload["meta"])
-            policy.load_state_dict(state)
+            state, meta = payload["state_dict"], payload["meta"]
         except FileNotFoundError:
-            raise ValueError(f"BC model {path} does not exist") from None
-        except Exception as err:  # a torch/pickle error of any kind: not a BC model
-            raise ValueError(f"BC model {path} is unreadable: {type(err).__name__}: {err}") from None
+            raise ValueError(f"{name} model {path} does not exist") from None
+        except Exception as err:  # a torch/pickle error of any kind: not a model of ours
+            raise ValueError(f"{name} model {path} is unreadable: {type(err).__name__}: {err}") from None
+        kind = meta.get("kind", "bc")  # files of 0.4.0-0.5.0 are BC models and say nothing
+        if kind != cls.KIND:
+            raise ValueError(f"{path} holds a {kind} model, not a {cls.KIND} one")
+        try:
+            policy = cls(state["obs_mean"].numpy(), state["obs_std"].numpy(), payload["hidden"], meta)
+            policy.load_state_dict(state)
+        except Exception as err:
+            raise ValueError(f"{name} model {path} is unreadable: {type(err).__name__}: {err}") from None
         return policy.eval()
+
+
+def fit(
+    policy: BCPolicy,
+    x: th.Tensor,
+    y: th.Tensor,
+    epochs: int,
+    batch_size: int,
+    lr: float,
+    rng: np.random.Generator,
+    validation: tuple[th.Tensor, th.Tensor] | None = None,
+    lr_final: float | None = None,
+    progress: bool = True,
+    desc: str = "BC epochs",
+) -> list[float]:
+    """Mean-squared-error regression of ``policy(x)`` on ``y`` with Adam, in minibatches.
+
+    The learning rate goes from ``lr`` to ``lr_final`` (default: stays) along a cosine over the
+    epochs. With ``validation``, the weights of the epoch with the lowest validation loss are kept
+    and the validation losses returned; without, the last weights and the training losses.
+    """
+    optimiser = th.optim.Adam(policy.parameters(), lr=lr)
+    lr_final = lr if lr_final is None else lr_final
+    best, best_state, history = np.inf, None, []
+    for epoch in tqdm(range(epochs), desc=desc, disable=not progress, leave=False):
+        for group in optimiser.param_groups:
+            group["lr"] = lr_final + 0.5 * (lr - lr_final) * (1 + np.cos(np.pi * epoch / epochs))
+        order = th.as_tensor(rng.permutation(len(x)))
+        policy.train()
+        total = 0.0
+        for k in range(0, len(order), batch_size):
+            idx = order[k : k + batch_size]
+            loss = ((policy(x[idx]) - y[idx]) ** 2).mean()
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += loss.item() * len(idx)
+        policy.eval()
+        if validation is None:
+            history.append(total / len(x))
+            continue
+        with th.no_grad():
+            val = float(((policy(validation[0]) - validation[1]) ** 2).mean())
+        history.append(val)
+        if val < best:
+            best, best_state = val, {k: v.clone() for k, v in policy.state_dict().items()}
+    if best_state is not None:
+        policy.load_state_dict(best_state)
+    return history
 
 
 def arrays(dataset) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -122,25 +187,9 @@ def train(
     x_train, y_train = th.as_tensor(obs[~held_out], dtype=th.float32), th.as_tensor(act[~held_out], dtype=th.float32)
     val_rows = held_out if held_out.any() else ~held_out
     x_val, y_val = th.as_tensor(obs[val_rows], dtype=th.float32), th.as_tensor(act[val_rows], dtype=th.float32)
-    optimiser = th.optim.Adam(policy.parameters(), lr=lr)
-    best, best_state, history = np.inf, None, []
     started = time.time()
-    for _ in tqdm(range(epochs), desc="BC epochs", disable=not progress):
-        order = th.as_tensor(rng.permutation(len(x_train)))
-        policy.train()
-        for k in range(0, len(order), batch_size):
-            idx = order[k : k + batch_size]
-            loss = ((policy(x_train[idx]) - y_train[idx]) ** 2).mean()
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
-        policy.eval()
-        with th.no_grad():
-            val = float(((policy(x_val) - y_val) ** 2).mean())
-        history.append(val)
-        if val < best:
-            best, best_state = val, {k: v.clone() for k, v in policy.state_dict().items()}
-    policy.load_state_dict(best_state)
+    history = fit(policy, x_train, y_train, epochs, batch_size, lr, rng, (x_val, y_val), progress=progress)
+    best = min(history)
     record = {
         "dataset_id": dataset_id,
         "train_steps": int((~held_out).sum()),

@@ -54,7 +54,7 @@ def library_seeds(config: SACConfig) -> list[int]:
 
 def _expert_episodes(config: SACConfig, jit: bool, library: str, seeds: list[int]) -> list[dict[str, list]]:
     """The expert on the given drops of the training env; one dict of per-step lists per drop."""
-    env = make_training_env(config)
+    env = make_training_env(config, residual=False)  # the expert's own actions, whatever the learner's
     expert = process_expert(env, jit, library)
     episodes = []
     for seed in seeds:

@@ -21,6 +21,7 @@ import twinbody_gym  # registers the env ids
 from twinbody_gym import posture
 from twinbody_gym.dynamics import TwinBodyDynamics
 from twinbody_gym.envs.twinbody_v0 import Obs
+from twinbody_gym.seeds import DEMO_SOLVE_SEED, VALIDATION_SEED
 
 CONFIG_FILE = "config.json"
 ALGOS = ("sac", "tqc", "crossq")
@@ -74,14 +75,14 @@ class SACConfig:
     demo_drops: int = 3000
     demo_library: str = "default"
     demo_solve: bool = False
-    demo_seed: int = 2_000_000
+    demo_seed: int = DEMO_SOLVE_SEED
     # Share of every batch drawn from the demonstrations (RLPD's symmetric sampling); 0: they are
     # ordinary replay-buffer entries that the online data outnumbers.
     demo_fraction: float = 0.5
     # Periodic evaluation on fixed drops (seeds eval_seed, eval_seed + 1, ...), never seen in training.
     eval_freq: int = 10_000
     eval_episodes: int = 100
-    eval_seed: int = 1_000_000
+    eval_seed: int = VALIDATION_SEED
     checkpoint_freq: int = 10_000
     # Off-policy algorithm: "sac" (stable-baselines3), or sb3-contrib's "tqc" or "crossq".
     algo: str = "sac"
@@ -96,6 +97,11 @@ class SACConfig:
     clearance_weight: float = 0.0
     # Torch threads of the training process (on two cores, one thread per run is fastest).
     torch_threads: int = 1
+    # SAC's action as a residual on a frozen imitation policy (agents.residual): "dagger" (the
+    # shipped DAgger policy) or the path of a BC or DAgger .pt file; None: SAC flies alone.
+    residual_of: str | None = None
+    # How far (in units of tau_max) the residual may move the imitation policy's action.
+    residual_scale: float = 0.3
 
     def __post_init__(self) -> None:
         for name in (
@@ -139,6 +145,8 @@ class SACConfig:
                 f"({', '.join(TRAINING_ENV_KWARGS)}), got {unknown}: "
                 "physics or drops changed there would train and evaluate on different problems"
             )
+        if not (isinstance(self.residual_scale, int | float) and 0 < self.residual_scale <= 2):
+            raise ValueError(f"residual_scale must be in (0, 2], got {self.residual_scale!r}")
         if self.env_id not in twinbody_gym.ENV_IDS:
             raise ValueError(f"unknown env id {self.env_id!r}; train.py knows {', '.join(twinbody_gym.ENV_IDS)}")
 
@@ -257,9 +265,21 @@ class TrainingReward(gym.Wrapper):
 CLEARANCE_MARGIN = 0.002
 
 
-def make_training_env(config: SACConfig) -> gym.Env:
-    """One training env of a run: ``gym.make(env_id, **env_kwargs)`` with :class:`TrainingReward`."""
+def make_env(config: SACConfig, residual: bool = True) -> gym.Env:
+    """The env a run's model acts in: ``gym.make(env_id, **env_kwargs)``, behind
+    :class:`agents.residual.ResidualAction` if the run is a residual on an imitation policy (and
+    ``residual``: the expert's demonstrations are flown without it)."""
     env = gym.make(config.env_id, **config.env_kwargs)
+    if config.residual_of is None or not residual:
+        return env
+    from agents.residual import ResidualAction, load_imitation  # torch: only for residual runs
+
+    return ResidualAction(env, load_imitation(config.residual_of), config.residual_scale)
+
+
+def make_training_env(config: SACConfig, residual: bool = True) -> gym.Env:
+    """One training env of a run: :func:`make_env` with :class:`TrainingReward`."""
+    env = make_env(config, residual)
     return TrainingReward(
         env, config.shaping_weight, config.success_bonus, config.gamma, config.contact_penalty, config.clearance_weight
     )

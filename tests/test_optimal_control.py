@@ -13,6 +13,7 @@ from twinbody_gym.cases import TABLE_I, Drop, case_drop
 from twinbody_gym.dynamics import TwinBodyDynamics
 from twinbody_gym.envs.twinbody_v0 import Obs
 from twinbody_gym.expert import ExpertPolicy
+from twinbody_gym.library import DEFAULT_LIBRARY, PlanLibrary
 from twinbody_gym.optimal_control import STAGES, LandingOCP, Solution, TerminalSet, Weights, fall_horizon, plot_solution
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.targets import face_target
@@ -277,3 +278,27 @@ def test_an_iteration_budget_cuts_the_search_of_a_drop_out_of_reach():
     assert np.all(spent[:-1] < 120) and sol.iterations <= 120 + 300
     with pytest.raises(ValueError, match="iteration_budget must be a positive integer or None, got 0"):
         LandingOCP(iteration_budget=0)
+
+
+def test_a_replan_in_flight_starts_now_from_the_rest_of_the_plan_and_lands() -> None:
+    """``ExpertPolicy.replan``: a new plan from a mid-flight state, warm-started from the rest of
+    the current plan; the expert's own plan stays; flown from there, the new plan lands."""
+    env = gym.make("TwinBody-v0")
+    library = PlanLibrary.load(DEFAULT_LIBRARY)
+    seed = int(library.rows["seed"][np.flatnonzero(library.rows["status"] == 0)[0]])  # a solved drop
+    obs, _ = env.reset(seed=seed)
+    expert = ExpertPolicy.for_env(env)
+    for k in range(10):
+        obs, *_ = env.step(expert.predict(obs, episode_start=np.array([k == 0]))[0])
+    own = expert.plans[0]
+    plan = expert.replan(obs)
+    assert expert.plans[0] is own
+    assert plan.solution.t[0] == pytest.approx(0.1, abs=1e-9) and plan.solution.feasible
+    assert plan.solution.attempts[0][0] == "warm_start"
+    for u in plan.u_ref:  # fly the new plan open-loop: the model mismatch is small over the rest
+        obs, _, terminated, _, info = env.step(u)
+        if terminated:
+            break
+    while not terminated:
+        obs, _, terminated, _, info = env.step(expert.predict(obs)[0])
+    assert info["orientation_error_deg"] < 10.0

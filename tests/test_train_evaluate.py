@@ -166,6 +166,11 @@ def test_train_errors_exit_2(tmp_path: Path, short_run: Path, capsys) -> None:
         (["--env", "NoSuchEnv-v9", "--policies", "zero"], "unknown env id 'NoSuchEnv-v9'"),
         (["--episodes", "0", "--policies", "zero"], "--episodes must be >= 1"),
         (["--bc-model", "missing/bc.pt", "--policies", "bc"], "BC model missing/bc.pt does not exist"),
+        (["--dagger-model", "missing/d.pt", "--policies", "dagger"], "DAgger model missing/d.pt does not exist"),
+        (
+            ["--dagger-model", "agents/pretrained/bc_TwinBody-v0.pt", "--policies", "dagger"],
+            "agents/pretrained/bc_TwinBody-v0.pt holds a bc model, not a dagger one",
+        ),
     ],
 )
 def test_evaluate_errors_exit_2(argv: list[str], message: str, capsys) -> None:

@@ -10,7 +10,7 @@ from gymnasium.envs.registration import register
 
 from twinbody_gym.params import TwinBodyParams
 
-__version__ = "0.5.0"
+__version__ = "0.6.0"
 
 #: Registered environment ids.
 ENV_IDS = ("TwinBody-v0", "TwinBody-Case1-v0", "TwinBody-Case2-v0")

@@ -89,6 +89,9 @@ class ExpertPolicy:
         self.ocp = ocp
         self.model = TwinBodyDynamics(self.params, rk4_substeps=2)
         self.plans: dict[int, Plan] = {}
+        #: Per index, the tracking error ``δx`` (10) behind its last action; ``None`` once past the
+        #: plan's horizon (the hold). How far a state is from the plan its label tracks (DAgger).
+        self.deviation: dict[int, Array | None] = {}
         self._last: dict[int, tuple[float, Array]] = {}
 
     def _library(self, library: str | Path | PlanLibrary | None, target: str | None) -> PlanLibrary | None:
@@ -123,9 +126,26 @@ class ExpertPolicy:
         actions = np.array([self._act(i, o, bool(s)) for i, (o, s) in enumerate(zip(batch, starts))], dtype=np.float32)
         return (actions if obs.ndim > 1 else actions[0]), state
 
+    def replan(self, obs: Array, index: int = 0) -> Plan:
+        """A new plan from the state of ``obs`` (a moment of the flight, not only the release), warm-
+        started from the rest of index ``index``'s current plan where it has one. The expert's own
+        plans stay as they are: this is the label a re-planning expert would give, ``replan(obs).u_ref[0]``.
+        """
+        t = -obs[Obs.com_speed] / self.params.gravity
+        warm = None
+        plan = self.plans.get(index)
+        if plan is not None:
+            h = self.control_period
+            dts = self.ocp.horizon(self._equivalent_height(obs))
+            middle = np.cumsum(dts) - 0.5 * dts  # interval midpoints after now
+            k = np.round((t - plan.solution.t[0]) / h).astype(int) + np.floor(middle / h).astype(int)
+            warm = [plan.u_ref[np.clip(k, 0, len(plan.u_ref) - 1)] * self.params.tau_max]
+        return self._plan(np.asarray(obs, dtype=float), t, warm)
+
     def reset(self) -> None:
         """Forget all plans."""
         self.plans.clear()
+        self.deviation.clear()
         self._last.clear()
 
     # ------------------------------------------------------------------ internals
@@ -144,8 +164,10 @@ class ExpertPolicy:
         plan = self.plans[index]
         k = round((t - plan.solution.t[0]) / self.control_period)
         if k >= len(plan.u_ref):
+            self.deviation[index] = None
             return self._hold(obs)
         dx = self._error(plan.x_ref[max(k, 0)], obs)
+        self.deviation[index] = dx
         return np.clip(plan.u_ref[k] - plan.gains[k] @ dx, -1.0, 1.0)
 
     def _hold(self, obs: Array) -> Array:
@@ -186,7 +208,7 @@ class ExpertPolicy:
         face = min(FACE_NORMALS, key=lambda f: np.linalg.norm(np.asarray(FACE_NORMALS[f]) - n))
         return face_target(face)
 
-    def _plan(self, obs: Array, t: float) -> Plan:
+    def _plan(self, obs: Array, t: float, warm_start: list[Array] | None = None) -> Plan:
         x0 = self._state_from_obs(obs)
         target = self._target_from_obs(obs)
         height = float(obs[Obs.com_height]) if t < 1e-9 else self._equivalent_height(obs)
@@ -195,7 +217,7 @@ class ExpertPolicy:
             drop = Drop(height=height, posture=np.r_[theta_L, x0[4:6]], target=target)
             solution = self.ocp.solve(drop)
         else:
-            solution = self.ocp.solve_state(x0, height, target)
+            solution = self.ocp.solve_state(x0, height, target, warm_start)
         solution.t = solution.t + t
         # The optimal torques at the env's rate (each shooting interval spans whole control periods).
         h = self.control_period

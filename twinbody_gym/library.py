@@ -52,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from twinbody_gym import __version__, posture
+from twinbody_gym import __version__, posture, seeds
 from twinbody_gym.cases import Drop
 from twinbody_gym.optimal_control import STAGES, LandingOCP, Solution, TerminalSet
 from twinbody_gym.params import TwinBodyParams
@@ -67,7 +67,7 @@ DEFAULT_LIBRARY = Path(__file__).parent / "data" / "plans_TwinBody-v0.npz"
 #: draws from far below it (report drops 0-199, bench drops 0-99, training evaluation 1,000,000+,
 #: SAC's own demonstrations 2,000,000+), so no library drop is ever an evaluation drop
 #: (``tests/test_library.py`` checks the seeds and the drops themselves).
-LIBRARY_SEED_BASE = 1_000_000_000
+LIBRARY_SEED_BASE = seeds.LIBRARY_SEED_BASE  # re-exported: the library's own name for it
 STATUSES = ("optimal", "feasible", "infeasible", "failed")
 _ROWS = ("seed", "height", "posture", "gravity_L", "status", "n", "t_f", "tau", "x", "energy",
          "orientation_error_deg", "max_final_rate", "clearance", "iterations", "solve_time", "stage")  # fmt: skip

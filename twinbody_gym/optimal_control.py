@@ -540,12 +540,15 @@ class LandingOCP:
         x0 = self.dynamics.state_from_posture(drop.posture, drop.velocity)
         return self._solve(drop, drop.height, drop.target, x0, drop.at_rest, warm_start)
 
-    def solve_state(self, x0: Array, height: float, target: Target) -> Solution:
+    def solve_state(
+        self, x0: Array, height: float, target: Target, warm_start: Solution | list[Array] | None = None
+    ) -> Solution:
         """Solve from an analytic-model state ``x0`` (11), as a release from ``height`` (m).
 
         For plans made in flight, where the body rates are measured: no Euler-angle rates (singular
         at θL2 = ±90°) are involved. The zero-momentum model is used if every rate is below
-        :data:`twinbody_gym.cases.REST_TOLERANCE`.
+        :data:`twinbody_gym.cases.REST_TOLERANCE`, or if the rates carry no angular momentum.
+        ``warm_start`` as in :meth:`solve`, on the intervals of :meth:`horizon` ``(height)``.
 
         The cascade (:data:`STAGES`; the same for every drop, nothing tuned per drop), stopped as
         soon as a plan meets the terminal set:
@@ -565,7 +568,7 @@ class LandingOCP:
         """
         x0 = np.asarray(x0, dtype=float)
         at_rest = bool(np.all(np.abs(x0[6:11]) <= REST_TOLERANCE))
-        return self._solve(None, height, target, x0, at_rest, None)
+        return self._solve(None, height, target, x0, at_rest, warm_start)
 
     def _zero_momentum(self, x0: Array) -> bool:
         """Whether the state's angular momentum is that of rates below REST_TOLERANCE."""

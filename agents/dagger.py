@@ -1,0 +1,484 @@
+"""DAgger with the optimal-control expert as the labeller (Ross, Gordon & Bagnell 2011).
+
+Behaviour cloning learns the expert's actions on the expert's own states; the learner then drifts
+off them and meets states it never saw (compounding error). DAgger flies the learner instead and
+asks the expert what it would do at every state the learner visits:
+
+1. round 0 flies the expert on every training drop and fits the policy to its actions (cloning);
+2. round ``i > 0`` flies, on every training drop, a mixture: at each step the expert's action with
+   probability ``β_i = beta_decay**i``, else the learner's (default ``beta_decay = 0``: the learner
+   alone); the **label** of every visited state is the expert's action there;
+3. the labelled steps join the aggregate of all rounds, each also as its mirror image
+   (:mod:`twinbody_gym.symmetry`), and the policy is refitted on the whole aggregate (warm-started
+   from the previous round's weights, with about as many gradient steps each round);
+4. after each round the policy flies the ``eval_episodes`` validation drops (the seeds SAC is
+   validated on, never trained on); the round with the most landings is ``best.pt``.
+
+**The label** is the expert's tracking action, ``u_ref(t) - K(t) δx`` (:mod:`twinbody_gym.expert`):
+the optimal torque of the drop's own plan plus the TVLQR correction of the state's deviation ``δx``
+from that plan, clipped to the torque bound. The training drops are the solved drops of a plan
+library, so the plan is the stored one and labelling needs no solve (a drop the library does not
+hold is refused, not solved in silence). Far from the plan the linear correction saturates at the
+bound and steers back towards the plan rather than re-planning from the state; every round records
+how far the visited states were from the plan (``deviation`` in ``rounds.json``) so that the share
+of far labels is measured, not assumed.
+
+**The policy** (:class:`DAggerPolicy`) is an MLP on features of the observation that are invariant
+to a turn about the vertical (:func:`features`): gravity and the target's down-facing normal in the
+L frame, the orientation relative to an orientation target, the rates, hinge angles and heights.
+Rotating a drop about the vertical changes neither its fall nor a face target, so the network need
+not learn that symmetry; the mirror symmetry it learns from the doubled data.
+
+A run folder holds ``config.json``, ``rounds/round_<i>.npz`` (every labelled step of round ``i``),
+``rounds/model_<i>.pt``, ``rounds.json`` (per round: labels, landings in training and validation,
+deviations, times) and ``best.pt``. Every finished round is on disk: an interrupted run, started
+again with ``--resume``, goes on from the first unfinished round and loses no finished one; a
+finished run resumed with a larger ``--rounds`` goes on to more rounds.
+
+    python -m agents.dagger                                   # all solved drops of the shipped library
+    python -m agents.dagger --drops 500 --out runs/dagger_500  # the first 500 solved drops
+    python -m agents.dagger --resume runs/dagger_20261216-0900              # an interrupted run
+    python -m agents.dagger --resume runs/dagger_20261216-0900 --rounds 10  # more rounds
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import json
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+
+import twinbody_gym  # noqa: F401  (registers the env ids)
+from agents.bc import BCPolicy, fit
+from agents.evaluation import run_policy
+from twinbody_gym.envs.twinbody_v0 import Obs
+from twinbody_gym.library import DEFAULT_LIBRARY, STATUSES, LibraryError, PlanLibrary
+from twinbody_gym.parallel import default_workers, map_chunks, process_expert
+from twinbody_gym.seeds import VALIDATION_SEED
+from twinbody_gym.symmetry import mirror_action, mirror_observation
+
+#: The DAgger policy shipped with the repository (``python -m agents.dagger``; see the README).
+PRETRAINED_DAGGER = Path(__file__).parent / "pretrained" / "dagger_TwinBody-v0.pt"
+CONFIG_FILE = "config.json"
+ROUNDS_FILE = "rounds.json"
+BEST_FILE = "best.pt"
+_SOLVED = (STATUSES.index("optimal"), STATUSES.index("feasible"))
+#: Orientation deviations (deg) from the label's plan that ``rounds.json`` counts labels beyond.
+DEVIATION_BANDS_DEG = (5.0, 20.0, 45.0)
+
+
+class DAggerError(ValueError):
+    """A run that cannot be made as asked (a library that does not fit, a drop it does not hold,
+    a resumed folder of another configuration): one line naming the file or the value."""
+
+
+# ---------------------------------------------------------------------- the policy
+#: Length of :func:`features`.
+FEATURES = 3 + 3 + 9 + 1 + 3 + 3 + 2 + 2 + 3
+
+
+def features(obs: th.Tensor) -> th.Tensor:
+    """Inputs of the policy network, ``(n, 32) -> (n, FEATURES)``, unchanged by a turn of the drop
+    about the vertical (of the L-body and, for an orientation target, of the target with it):
+
+    ``g_L`` (the world's up in the L frame, the last row of ``R_L``), ``n_L`` (the L-body normal
+    that the target puts down, ``-R_target`` last row), ``R_Lᵀ R_target`` (orientation targets
+    only; zeros for a face target, which is free about the vertical), the yaw-free flag, ``ω_L``,
+    ``ω_R``, ``θR``, ``θ̇R``, the height, vertical speed and time to landing.
+    """
+    R_L = obs[:, Obs.R_L].reshape(-1, 3, 3)
+    R_t = obs[:, Obs.R_target].reshape(-1, 3, 3)
+    yaw_free = obs[:, Obs.yaw_free : Obs.yaw_free + 1]
+    relative = (R_L.transpose(1, 2) @ R_t).reshape(-1, 9) * (1 - yaw_free)
+    return th.cat(
+        [
+            R_L[:, 2, :],
+            -R_t[:, 2, :],
+            relative,
+            yaw_free,
+            obs[:, Obs.omega_L],
+            obs[:, Obs.omega_R],
+            obs[:, Obs.theta_R],
+            obs[:, Obs.theta_R_dot],
+            obs[:, Obs.com_height : Obs.time_to_landing + 1],
+        ],
+        dim=1,
+    )
+
+
+class DAggerPolicy(BCPolicy):
+    """``a = tanh(MLP((features(o) - μ) / σ))``; ``μ, σ`` are the features' statistics on round 0."""
+
+    KIND = "dagger"
+    LABEL = "DAgger"
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        return th.tanh(self.net((features(obs) - self.obs_mean) / self.obs_std))
+
+
+# ---------------------------------------------------------------------- configuration
+@dataclass
+class DAggerConfig:
+    """A DAgger run: the training drops, the rounds, the network and its fit."""
+
+    env_id: str = "TwinBody-v0"
+    #: The plan library whose solved drops are the training drops ("default": the shipped one).
+    library: str = "default"
+    #: How many of its solved drops (lowest seeds first); ``None``: all of them.
+    drops: int | None = None
+    #: Rounds, round 0 (the expert flies: cloning) included.
+    rounds: int = 6
+    #: β_i = beta_decay**i: the chance that the expert's action is flown at a step of round i.
+    beta_decay: float = 0.0
+    #: Every labelled step also as its mirror image.
+    mirror: bool = True
+    hidden: list[int] = field(default_factory=lambda: [512, 512, 512])
+    #: Epochs of the round-0 fit; round i makes ``max(1, round(epochs / (i + 1)))`` passes over its
+    #: i + 1 rounds of data, about the same work each round. Learning rate cosine from lr to lr_final.
+    epochs: int = 20
+    batch_size: int = 512
+    lr: float = 1e-3
+    lr_final: float = 1e-4
+    seed: int = 0
+    #: Validation drops (seeds eval_seed + i): the round kept as best is chosen on them.
+    eval_episodes: int = 100
+    eval_seed: int = VALIDATION_SEED
+    #: Processes flying the rollouts (None: one per core, at most 8); results do not depend on it.
+    workers: int | None = None
+    torch_threads: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("rounds", "epochs", "batch_size", "eval_episodes", "torch_threads"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise DAggerError(f"{name} must be a positive integer, got {value!r}")
+        if self.drops is not None and (not isinstance(self.drops, int) or self.drops < 1):
+            raise DAggerError(f"drops must be a positive integer or None (all), got {self.drops!r}")
+        if not 0 <= self.beta_decay <= 1:
+            raise DAggerError(f"beta_decay must be in [0, 1], got {self.beta_decay!r}")
+        if not self.hidden or not all(isinstance(h, int) and h > 0 for h in self.hidden):
+            raise DAggerError(f"hidden must be positive layer sizes, got {self.hidden!r}")
+        if not (0 < self.lr_final <= self.lr):
+            raise DAggerError(f"need 0 < lr_final <= lr, got lr={self.lr!r}, lr_final={self.lr_final!r}")
+
+    def beta(self, round_: int) -> float:
+        return 1.0 if round_ == 0 else float(self.beta_decay**round_)
+
+    def library_path(self) -> Path:
+        return DEFAULT_LIBRARY if self.library == "default" else Path(self.library)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def same_run(self, other: DAggerConfig) -> bool:
+        """Equal but for how the work is spread (workers, threads), which changes no result."""
+        ignore = ("workers", "torch_threads")
+        a, b = self.to_dict(), other.to_dict()
+        return all(a[k] == b[k] for k in a if k not in ignore)
+
+    def write(self, path: Path) -> None:
+        path.write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+
+    @classmethod
+    def read(cls, path: Path) -> DAggerConfig:
+        try:
+            values = json.loads(path.read_text())
+            return cls(**values)
+        except (OSError, json.JSONDecodeError, TypeError) as err:
+            raise DAggerError(f"cannot read the run configuration {path}: {err}") from None
+
+
+def training_seeds(config: DAggerConfig) -> list[int]:
+    """The training drops: the solved drops of the config's library, lowest seeds first, checked
+    against the env (:class:`DAggerError` naming the file and the mismatch)."""
+    path = config.library_path()
+    base = gym.make(config.env_id).unwrapped
+    if not base.default_target.yaw_free:
+        raise DAggerError(f"{config.env_id} has an orientation target, which no plan library serves")
+    try:
+        library = PlanLibrary.load(path, base.params, base.dt, base.default_target.face)
+    except LibraryError as err:
+        raise DAggerError(str(err)) from None
+    if library.header["env_id"] != config.env_id:
+        raise DAggerError(f"{path} holds drops of {library.header['env_id']}, not of {config.env_id}")
+    rows = library.rows
+    order = np.argsort(rows["seed"], kind="stable")
+    solved = [int(s) for s in rows["seed"][order[np.isin(rows["status"][order], _SOLVED)]]]
+    if config.drops is not None and config.drops > len(solved):
+        raise DAggerError(f"drops={config.drops} asked for, but {path} holds only {len(solved)} solved drops")
+    return solved[: config.drops]
+
+
+# ---------------------------------------------------------------------- rollouts and labels
+_LEARNERS: dict[str, DAggerPolicy] = {}
+
+
+def _fly(
+    env_id: str, library: str, model: str | None, beta: float, rng_key: tuple[int, int], seeds: list[int]
+) -> list[dict[str, Any]]:
+    """Fly the drops ``seeds`` (in a worker process): per drop its visited observations, the
+    expert's label at each, who flew each step, the deviation from the plan and the landing."""
+    th.set_num_threads(1)
+    env = gym.make(env_id)
+    expert = process_expert(env, jit=False, library=library)
+    learner = None
+    if model is not None:
+        key = f"{model}@{Path(model).stat().st_mtime_ns}"
+        if key not in _LEARNERS:
+            _LEARNERS.clear()  # one round's model at a time
+            _LEARNERS[key] = DAggerPolicy.load(model)
+        learner = _LEARNERS[key]
+    out = []
+    for seed in seeds:
+        rng = np.random.default_rng([*rng_key, seed])  # (run seed, round, drop): the same whatever the workers
+        obs, _ = env.reset(seed=seed)
+        steps: dict[str, list] = {"obs": [], "label": [], "by_expert": [], "deviation": []}
+        start, done = True, False
+        while not done:
+            label, _ = expert.predict(obs, episode_start=np.array([start]))
+            if start and expert.plans[0].solution.iterations > 0:
+                raise DAggerError(f"drop {seed} is not stored in {library}: its label would need a solve")
+            start = False
+            by_expert = learner is None or rng.random() < beta
+            action = label if by_expert else learner.predict(obs)[0]
+            dx = expert.deviation[0]
+            steps["obs"].append(obs)
+            steps["label"].append(label)
+            steps["by_expert"].append(by_expert)
+            steps["deviation"].append(np.full(10, np.nan) if dx is None else dx)
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+        out.append({**{k: np.asarray(v) for k, v in steps.items()}, "success": bool(info["is_success"])})
+    return out
+
+
+def deviation_summary(deviation: np.ndarray) -> dict[str, Any]:
+    """How far the labelled states were from the plans their labels track."""
+    tracking = np.all(np.isfinite(deviation), axis=1)
+    d = deviation[tracking]
+    angle = np.degrees(np.linalg.norm(d[:, 0:3], axis=1))
+    hinge = np.degrees(np.abs(d[:, 3:5]).max(axis=1))
+    return {
+        "labels": len(deviation),
+        "holding": float(1 - tracking.mean()),  # past the plan's horizon: the rate regulator's labels
+        "orientation_deg_median": float(np.median(angle)) if len(d) else None,
+        "orientation_deg_p95": float(np.quantile(angle, 0.95)) if len(d) else None,
+        "hinge_deg_median": float(np.median(hinge)) if len(d) else None,
+        "beyond_deg": {f"{b:g}": float((angle > b).mean()) if len(d) else None for b in DEVIATION_BANDS_DEG},
+    }
+
+
+# ---------------------------------------------------------------------- the run
+class DAggerRun:
+    """One run folder: its rounds on disk, the next one flown, labelled and fitted."""
+
+    def __init__(self, config: DAggerConfig, run_dir: Path, progress: bool = True) -> None:
+        self.config, self.dir, self.progress = config, Path(run_dir), progress
+        self.seeds = training_seeds(config)
+        saved = self.dir / CONFIG_FILE
+        if saved.exists():
+            # More rounds may be asked of a run (its finished rounds stay as they are), nothing else;
+            # asked for fewer than it has, it does no more.
+            previous = DAggerConfig.read(saved)
+            if not dataclasses.replace(previous, rounds=config.rounds).same_run(config):
+                raise DAggerError(f"{self.dir} was started with another configuration ({saved})")
+            config = dataclasses.replace(config, rounds=max(config.rounds, previous.rounds))
+            self.config = config
+        else:
+            self.dir.mkdir(parents=True, exist_ok=True)
+        config.write(saved)
+        (self.dir / "rounds").mkdir(exist_ok=True)
+        log = self.dir / ROUNDS_FILE
+        self.log: list[dict[str, Any]] = json.loads(log.read_text()) if log.exists() else []
+
+    def round_file(self, i: int) -> Path:
+        return self.dir / "rounds" / f"round_{i}.npz"
+
+    def model_file(self, i: int) -> Path:
+        return self.dir / "rounds" / f"model_{i}.pt"
+
+    def done(self) -> int:
+        """Finished rounds (labelled, fitted, validated)."""
+        return len(self.log)
+
+    def run(self) -> DAggerPolicy:
+        """Every round still to do; returns the best policy by validation landings."""
+        th.set_num_threads(self.config.torch_threads)
+        for i in range(self.done(), self.config.rounds):
+            self.round(i)
+        return self.best()
+
+    def best_round(self) -> int:
+        """The finished round whose policy landed most validation drops (the later one of a tie:
+        it was fitted on more data)."""
+        scores = [r["validation_success"] for r in self.log]
+        return len(scores) - 1 - int(np.argmax(scores[::-1]))
+
+    def best(self) -> DAggerPolicy:
+        return DAggerPolicy.load(self.dir / BEST_FILE)
+
+    def round(self, i: int) -> None:
+        cfg = self.config
+        started = time.time()
+        if not self.round_file(i).exists():  # flown, not yet fitted: reuse the labels
+            model = None if i == 0 else str(self.model_file(i - 1))
+            work = functools.partial(_fly, cfg.env_id, str(cfg.library_path()), model, cfg.beta(i), (cfg.seed, i))
+            workers = cfg.workers or default_workers(len(self.seeds))
+            flights = map_chunks(work, self.seeds, workers, chunk=25, desc=f"round {i} flights", progress=self.progress)
+            arrays = {k: np.concatenate([f[k] for f in flights]) for k in ("obs", "label", "by_expert", "deviation")}
+            arrays["success"] = np.array([f["success"] for f in flights])
+            arrays["seed"] = np.array(self.seeds)
+            tmp = self.round_file(i).with_suffix(".tmp.npz")
+            np.savez_compressed(tmp, **arrays)
+            tmp.replace(self.round_file(i))
+        flown = time.time() - started
+        with np.load(self.round_file(i)) as saved:
+            success, deviation, by_expert = saved["success"], saved["deviation"], saved["by_expert"]
+        policy, losses = self.fit(i)
+        fitted = time.time() - started - flown
+        validation = run_policy(gym.make(cfg.env_id), policy, self.validation_seeds(), f"round {i}", self.progress)
+        val_success = float(np.mean([r.success for r in validation]))
+        record = {
+            "round": i,
+            "beta": cfg.beta(i),
+            "drops": len(self.seeds),
+            "new_labels": len(deviation),
+            "aggregate": int(sum(r["new_labels"] for r in self.log) + len(deviation)) * (2 if cfg.mirror else 1),
+            "expert_steps": float(np.mean(by_expert)),
+            "training_success": float(np.mean(success)),  # of the flights that made this round's labels
+            "validation_success": val_success,
+            "deviation": deviation_summary(deviation),
+            "final_loss": losses[-1],
+            "flight_seconds": flown,
+            "fit_seconds": fitted,
+            "seconds": time.time() - started,
+        }
+        policy.meta["dagger"] = {"round": i, "validation_success": val_success, "config": cfg.to_dict()}
+        policy.save(self.model_file(i))
+        self.log.append(record)
+        if self.best_round() == i:
+            shutil.copyfile(self.model_file(i), self.dir / BEST_FILE)
+        tmp = self.dir / (ROUNDS_FILE + ".tmp")
+        tmp.write_text(json.dumps(self.log, indent=1) + "\n")
+        tmp.replace(self.dir / ROUNDS_FILE)
+        print(
+            f"round {i}: {record['new_labels']} labels (aggregate {record['aggregate']}), training flights "
+            f"landed {record['training_success']:.1%}, validation {val_success:.1%}, {record['seconds']:.0f} s",
+            flush=True,
+        )
+
+    def validation_seeds(self) -> list[int]:
+        return [self.config.eval_seed + k for k in range(self.config.eval_episodes)]
+
+    def passes(self, i: int) -> int:
+        """Epochs of round ``i``'s fit over the aggregate of rounds 0..i."""
+        return max(1, round(self.config.epochs / (i + 1)))
+
+    def fit(self, i: int) -> tuple[DAggerPolicy, list[float]]:
+        """Refit on rounds 0..i (and their mirror images), warm-started from round i - 1."""
+        cfg = self.config
+        obs, labels = [], []
+        for j in range(i + 1):
+            with np.load(self.round_file(j)) as saved:
+                obs.append(saved["obs"])
+                labels.append(saved["label"])
+        x, y = np.concatenate(obs), np.concatenate(labels).astype(np.float32)
+        if cfg.mirror:
+            x, y = np.concatenate([x, mirror_observation(x)]), np.concatenate([y, mirror_action(y)])
+        x_t = th.as_tensor(x, dtype=th.float32)
+        if i == 0:
+            f = features(x_t).numpy()
+            meta = {"env_id": cfg.env_id, "library": cfg.library, "drops": len(self.seeds)}
+            th.manual_seed(cfg.seed)  # the initial weights
+            policy = DAggerPolicy(f.mean(0), np.maximum(f.std(0), 1e-3), cfg.hidden, meta)
+        else:
+            policy = DAggerPolicy.load(self.model_file(i - 1))
+        rng = np.random.default_rng([cfg.seed, i])
+        losses = fit(
+            policy, x_t, th.as_tensor(y), self.passes(i), cfg.batch_size, cfg.lr, rng,
+            lr_final=cfg.lr_final, progress=self.progress, desc=f"round {i} fit",
+        )  # fmt: skip
+        return policy.eval(), losses
+
+
+# ---------------------------------------------------------------------- command line
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    defaults = DAggerConfig()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--library", default=None, help="plan library of the training drops (default: the shipped one)")
+    parser.add_argument("--drops", type=int, default=None, help="solved library drops to train on (default: all)")
+    parser.add_argument(
+        "--rounds", type=int, default=None, help=f"rounds, cloning included (default {defaults.rounds})"
+    )
+    parser.add_argument("--epochs", type=int, default=None, help=f"epochs per round (default {defaults.epochs})")
+    parser.add_argument("--hidden", default=None, help="hidden layer sizes, comma-separated (default 512,512,512)")
+    parser.add_argument("--beta-decay", type=float, default=None, help="β_i = BETA_DECAY**i (default 0)")
+    parser.add_argument("--no-mirror", action="store_true", help="do not add the mirror images")
+    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--workers", type=int, default=None, help="rollout processes (default: one per core)")
+    parser.add_argument("--out", type=Path, default=None, help="run folder (default: runs/dagger_<env>_<time>)")
+    parser.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR", help="go on with a run folder")
+    parser.add_argument("--no-progress", dest="progress", action="store_false")
+    return parser.parse_args(argv)
+
+
+def config_from_args(args: argparse.Namespace) -> DAggerConfig:
+    values: dict[str, Any] = {}
+    for name in ("library", "drops", "rounds", "epochs", "beta_decay", "seed", "workers"):
+        if getattr(args, name) is not None:
+            values[name] = getattr(args, name)
+    if args.hidden is not None:
+        try:
+            values["hidden"] = [int(h) for h in args.hidden.split(",")]
+        except ValueError:
+            raise DAggerError(f"--hidden must be comma-separated integers, got {args.hidden!r}") from None
+    if args.no_mirror:
+        values["mirror"] = False
+    return DAggerConfig(**values)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        if args.resume is not None:
+            if not (args.resume / CONFIG_FILE).is_file():
+                raise DAggerError(f"{args.resume} is not a DAgger run folder (no {CONFIG_FILE})")
+            config, run_dir = DAggerConfig.read(args.resume / CONFIG_FILE), args.resume
+            if args.rounds is not None:  # go on to more rounds
+                config = dataclasses.replace(config, rounds=args.rounds)
+        else:
+            config = config_from_args(args)
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            run_dir = args.out or Path("runs") / f"dagger_{config.env_id}_{stamp}"
+            if (run_dir / CONFIG_FILE).exists():
+                raise DAggerError(f"{run_dir} holds a run already; continue it with --resume {run_dir}")
+        run = DAggerRun(config, run_dir, progress=args.progress)
+        print(f"DAgger: {len(run.seeds)} training drops, rounds {run.done()}..{config.rounds - 1} -> {run_dir}")
+        try:
+            run.run()
+        except KeyboardInterrupt:
+            print(f"\ninterrupted after {run.done()} finished rounds; go on with: "
+                  f"python -m agents.dagger --resume {run_dir}", file=sys.stderr)  # fmt: skip
+            return 130
+    except DAggerError as err:
+        print(f"dagger: error: {err}", file=sys.stderr)
+        return 2
+    best = run.log[run.best_round()]
+    print(
+        f"best round {best['round']}: {best['validation_success']:.1%} of the validation drops -> {run_dir / BEST_FILE}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

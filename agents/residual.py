@@ -1,0 +1,86 @@
+"""SAC that starts where imitation ends: the learned action is a residual on an imitation policy.
+
+The action flown is ``a = clip(π_IL(o) + scale · a_RL, -1, 1)``: ``π_IL`` a frozen imitation
+policy (DAgger's, :mod:`agents.dagger`, or behaviour cloning's, :mod:`agents.bc`), ``a_RL`` SAC's
+action (residual reinforcement learning: Silver et al. 2018, Johannink et al. 2019). SAC's fresh
+actor outputs about zero, so the run starts at the imitation policy's landings instead of at
+random shape changes, and the prior is kept by construction: SAC can move the action at most
+``scale`` away from it. The expert's demonstrations enter the replay buffer as residuals too,
+``(a_expert - π_IL(o)) / scale``, the transitions whose residual lies inside the action box (only
+those are flown exactly as stored).
+
+:class:`ResidualAction` is the env wrapper SAC trains in; :class:`ResidualPolicy` the trained
+policy as a whole, with stable-baselines3's ``predict``, for evaluation.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.bc import BCPolicy
+from agents.dagger import PRETRAINED_DAGGER, DAggerPolicy
+
+#: ``SACConfig.residual_of`` names for the shipped imitation policies.
+SHIPPED = {"dagger": PRETRAINED_DAGGER}
+
+
+def load_imitation(name: str) -> BCPolicy:
+    """The imitation policy ``name``: ``"dagger"`` (the shipped one) or the path of a BC or DAgger
+    ``.pt`` file (which kind, the file says); ``ValueError`` naming the file if it is neither."""
+    path = SHIPPED.get(name, Path(name))
+    for cls in (DAggerPolicy, BCPolicy):
+        try:
+            return cls.load(path)
+        except ValueError as err:
+            if "holds a" not in str(err):  # missing or unreadable: the same for every kind
+                raise
+    raise ValueError(f"{path} holds neither a DAgger nor a BC model")
+
+
+class ResidualAction(gym.Wrapper):
+    """SAC's action as a residual on ``base``: the env flies ``clip(base(o) + scale · a, -1, 1)``."""
+
+    def __init__(self, env: gym.Env, base: Any, scale: float) -> None:
+        super().__init__(env)
+        self.base, self.scale = base, scale
+        self._obs: np.ndarray | None = None
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._obs = obs
+        return obs, info
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float32)
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action must be finite, got {action!r}")
+        flown = np.clip(self.base.predict(self._obs)[0] + self.scale * np.clip(action, -1, 1), -1, 1)
+        obs, reward, terminated, truncated, info = self.env.step(flown)
+        self._obs = obs
+        return obs, reward, terminated, truncated, info
+
+
+class ResidualPolicy:
+    """A residual SAC model and its base as one policy (stable-baselines3's ``predict``)."""
+
+    def __init__(self, base: Any, residual: Any, scale: float) -> None:
+        self.base, self.residual, self.scale = base, residual, scale
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        a, state = self.residual.predict(observation, state, episode_start, deterministic)
+        b, _ = self.base.predict(observation)
+        return np.clip(b + self.scale * np.asarray(a), -1, 1).astype(np.float32), state
+
+
+def residual_demonstrations(demos: dict[str, np.ndarray], base: Any, scale: float) -> dict[str, np.ndarray]:
+    """The expert's transitions with their actions as residuals on ``base``; those whose residual
+    falls outside the action box are left out (the stored action would not fly that transition)."""
+    residual = (demos["action"] - base.predict(demos["obs"])[0]) / scale
+    keep = np.all(np.abs(residual) <= 1.0, axis=1)
+    out = {k: (v[keep] if isinstance(v, np.ndarray) and v.shape[:1] == keep.shape else v) for k, v in demos.items()}
+    out["action"] = residual[keep].astype(np.float32)
+    return out

@@ -1,0 +1,162 @@
+"""DAgger with the expert as labeller: labels, mixture, aggregation, resume, features, errors."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+
+from agents import dagger
+from agents.bc import PRETRAINED_BC, BCPolicy
+from agents.dagger import DAggerConfig, DAggerError, DAggerPolicy, DAggerRun, features
+from twinbody_gym import posture
+from twinbody_gym.envs.twinbody_v0 import Obs
+from twinbody_gym.expert import ExpertPolicy
+from twinbody_gym.library import DEFAULT_LIBRARY, PlanLibrary
+
+TINY = {"drops": 12, "epochs": 2, "eval_episodes": 4, "hidden": [32, 32], "workers": 1}
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory) -> DAggerRun:
+    run = DAggerRun(DAggerConfig(rounds=2, **TINY), tmp_path_factory.mktemp("dagger"), progress=False)
+    run.run()
+    return run
+
+
+def test_rounds_are_written_and_logged(tiny_run: DAggerRun) -> None:
+    log = json.loads((tiny_run.dir / dagger.ROUNDS_FILE).read_text())
+    assert [r["round"] for r in log] == [0, 1]
+    assert log[0]["beta"] == 1 and log[0]["expert_steps"] == 1 and log[0]["training_success"] == 1
+    assert log[1]["beta"] == 0 and log[1]["expert_steps"] == 0
+    assert log[1]["aggregate"] == 2 * (log[0]["new_labels"] + log[1]["new_labels"])  # and the mirror images
+    assert log[0]["deviation"]["orientation_deg_p95"] < 0.1  # the expert flies its own plans
+    assert log[1]["deviation"]["orientation_deg_median"] > log[0]["deviation"]["orientation_deg_median"]
+    for i in (0, 1):
+        assert tiny_run.round_file(i).is_file() and tiny_run.model_file(i).is_file()
+    best = DAggerPolicy.load(tiny_run.dir / dagger.BEST_FILE).meta["dagger"]
+    assert best["round"] == tiny_run.best_round()
+    assert best["validation_success"] == max(r["validation_success"] for r in log)
+
+
+def test_labels_are_the_experts_actions_at_the_visited_states(tiny_run: DAggerRun) -> None:
+    """Round 1 is flown by the learner; replaying its states through a fresh expert of the same
+    drops gives back every label, and the learner's own actions differ from them."""
+    with np.load(tiny_run.round_file(1)) as saved:
+        obs, labels, seeds = saved["obs"], saved["label"], saved["seed"]
+    expert = ExpertPolicy.for_env(gym.make("TwinBody-v0"))
+    starts = np.flatnonzero(np.isclose(obs[:, Obs.com_speed], 0.0))
+    assert len(starts) == len(seeds)
+    replayed = np.array([expert.predict(o, episode_start=np.array([k in set(starts)]))[0] for k, o in enumerate(obs)])
+    np.testing.assert_allclose(replayed, labels, atol=1e-6)
+    learner = DAggerPolicy.load(tiny_run.model_file(0))
+    assert np.abs(learner.predict(obs)[0] - labels).mean() > 1e-2
+
+
+def test_a_mixture_flies_the_expert_with_probability_beta(tmp_path: Path) -> None:
+    run = DAggerRun(DAggerConfig(rounds=2, beta_decay=0.5, **TINY), tmp_path, progress=False)
+    run.run()
+    share = run.log[1]["expert_steps"]
+    assert run.log[1]["beta"] == 0.5 and 0.4 < share < 0.6, share
+
+
+def test_an_interrupted_run_resumes_without_redoing_a_finished_round(tmp_path: Path, tiny_run: DAggerRun) -> None:
+    config = DAggerConfig(rounds=2, **TINY)
+    first = DAggerRun(config, tmp_path, progress=False)
+    first.round(0)
+    stamp = first.round_file(0).stat().st_mtime_ns
+    again = DAggerRun(config, tmp_path, progress=False)
+    assert again.done() == 1
+    again.run()
+    assert again.done() == 2 and first.round_file(0).stat().st_mtime_ns == stamp
+    # The same seed gives the same run, interrupted or not.
+    with np.load(again.round_file(1)) as a, np.load(tiny_run.round_file(1)) as b:
+        np.testing.assert_array_equal(a["label"], b["label"])
+    with pytest.raises(DAggerError, match="another configuration"):
+        DAggerRun(DAggerConfig(rounds=2, **{**TINY, "epochs": 3}), tmp_path, progress=False)
+    more = DAggerRun(DAggerConfig(rounds=3, **TINY), tmp_path, progress=False)  # more rounds: allowed
+    assert more.done() == 2 and DAggerConfig.read(tmp_path / dagger.CONFIG_FILE).rounds == 3
+
+
+def test_features_ignore_a_turn_about_the_vertical() -> None:
+    obs, _ = gym.make("TwinBody-v0").reset(seed=3)
+    turn = posture.rotation_from_vector([0, 0, 1.1])
+    turned, tilted = obs.copy(), obs.copy()
+    turned[Obs.R_L] = (turn @ obs[Obs.R_L].reshape(3, 3)).ravel()
+    tilted[Obs.R_L] = (posture.rotation_from_vector([0.5, 0, 0]) @ obs[Obs.R_L].reshape(3, 3)).ravel()
+    f = features(th.as_tensor(np.stack([obs, turned, tilted])))
+    assert f.shape == (3, dagger.FEATURES)
+    np.testing.assert_allclose(f[0], f[1], atol=1e-12)
+    assert not np.allclose(f[0], f[2])
+    # An orientation target turns with the drop: the same features; turned alone, not.
+    case1, _ = gym.make("TwinBody-Case1-v0").reset()
+    both, alone = case1.copy(), case1.copy()
+    for o, blocks in ((both, (Obs.R_L, Obs.R_target)), (alone, (Obs.R_L,))):
+        for block in blocks:
+            o[block] = (turn @ case1[block].reshape(3, 3)).ravel()
+    g = features(th.as_tensor(np.stack([case1, both, alone])))
+    np.testing.assert_allclose(g[0], g[1], atol=1e-12)
+    assert not np.allclose(g[0], g[2])
+
+
+def test_policy_files_of_another_kind_are_refused(tiny_run: DAggerRun) -> None:
+    with pytest.raises(ValueError, match="holds a dagger model, not a bc one"):
+        BCPolicy.load(tiny_run.model_file(0))
+    with pytest.raises(ValueError, match="holds a bc model, not a dagger one"):
+        DAggerPolicy.load(PRETRAINED_BC)
+    with pytest.raises(ValueError, match=r"DAgger model missing\.pt does not exist"):
+        DAggerPolicy.load("missing.pt")
+
+
+def test_a_library_drop_that_is_not_stored_is_refused_not_solved() -> None:
+    with pytest.raises(DAggerError, match="drop 0 is not stored"):
+        dagger._fly("TwinBody-v0", str(DEFAULT_LIBRARY), None, 1.0, (0, 0), [0])
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--library", "missing.npz"], r"plan library missing\.npz does not exist"),
+        (["--library", "OTHER"], r"was solved for tau_max="),
+        (["--drops", "100000"], r"drops=100000 asked for, but .* holds only \d+ solved drops"),
+        (["--drops", "0"], r"drops must be a positive integer"),
+        (["--hidden", "64,x"], r"--hidden must be comma-separated integers, got '64,x'"),
+        (["--resume", "nowhere"], r"nowhere is not a DAgger run folder"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, argv: list[str], message: str, capsys) -> None:
+    if "OTHER" in argv:  # the shipped library, said to be solved for other physics
+        library = PlanLibrary.load(DEFAULT_LIBRARY)
+        library.header["params"]["tau_max"] *= 2
+        library.save(tmp_path / "other.npz")
+        argv = ["--library", str(tmp_path / "other.npz")]
+    assert dagger.main([*argv, "--out", str(tmp_path / "run"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("dagger: error: "), err
+    assert re.search(message, err), err
+    assert not (tmp_path / "run").exists()
+
+
+def test_evaluate_reports_a_dagger_policy(tiny_run: DAggerRun, tmp_path: Path) -> None:
+    import evaluate
+
+    out = tmp_path / "report.json"
+    argv = ["--dagger-model", str(tiny_run.dir / dagger.BEST_FILE), "--policies", "dagger,zero", "--episodes", "3"]
+    assert evaluate.main([*argv, "--no-cases", "--no-progress", "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["dagger_model"] == str(tiny_run.dir / dagger.BEST_FILE)
+    assert [d["seed"] for d in report["drops"] if d["policy"] == "dagger"] == [0, 1, 2]
+
+
+def test_the_shipped_dagger_policy_loads_and_acts() -> None:
+    policy = DAggerPolicy.load(dagger.PRETRAINED_DAGGER)
+    env = gym.make("TwinBody-v0")
+    obs, _ = env.reset(seed=0)
+    action, _ = policy.predict(obs)
+    assert env.action_space.contains(action.astype(np.float32))
+    assert DAggerConfig(**policy.meta["dagger"]["config"]).same_run(DAggerConfig())  # the default recipe

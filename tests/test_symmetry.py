@@ -1,0 +1,52 @@
+"""The mirror symmetry x_L -> -x_L: in the paper's angles, and in MuJoCo over whole flights."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from twinbody_gym import posture
+from twinbody_gym.cases import random_drop
+from twinbody_gym.envs.twinbody_v0 import Obs
+from twinbody_gym.symmetry import M, mirror_action, mirror_observation, mirror_posture
+
+
+def test_mirror_posture_is_the_reflected_orientation() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q = rng.uniform(-1.5, 1.5, size=5)
+        R = posture.euler123_to_matrix(q[:3])
+        np.testing.assert_allclose(posture.euler123_to_matrix(mirror_posture(q)[:3]), M @ R @ M, atol=1e-12)
+        assert mirror_posture(q)[3] == q[3] and mirror_posture(q)[4] == -q[4]
+
+
+def test_mirror_is_an_involution_that_moves_a_generic_observation() -> None:
+    obs = np.random.default_rng(1).normal(size=(3, Obs.size))
+    np.testing.assert_array_equal(mirror_observation(mirror_observation(obs)), obs)
+    np.testing.assert_array_equal(mirror_observation(obs[0]), mirror_observation(obs)[0])
+    assert not np.allclose(mirror_observation(obs), obs)
+    np.testing.assert_array_equal(mirror_action(np.array([0.3, -0.2])), [0.3, 0.2])
+
+
+def test_a_drop_and_its_mirror_image_fly_mirrored_observations_in_mujoco() -> None:
+    """Every observation of the mirror drop flown with mirrored actions is the mirror of the
+    original's, to round-off, over a whole fall with large hinge motions."""
+    rng = np.random.default_rng(2)
+    env = gym.make("TwinBody-v0")
+    for _ in range(3):
+        drop = random_drop(rng, env.unwrapped.params)
+        actions = rng.uniform(-1, 1, size=(200, 2))
+        flights = []
+        for q, sign in ((drop.posture, 1.0), (mirror_posture(drop.posture), -1.0)):
+            obs, _ = env.reset(options={"posture": q, "height": drop.height})
+            seen = [obs]
+            for a in actions:
+                obs, _, terminated, _, _ = env.step(a * [1.0, sign])
+                seen.append(obs)
+                if terminated:
+                    break
+            flights.append(np.array(seen))
+        a, b = flights
+        assert len(a) == len(b) > 20
+        assert np.abs(a[:, Obs.theta_R_dot]).max() > 5  # the hinges really moved
+        np.testing.assert_allclose(mirror_observation(a), b, atol=1e-8)

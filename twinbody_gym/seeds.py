@@ -1,0 +1,17 @@
+"""The project's named seed ranges, each drop ``env.reset(seed=...)`` of ``TwinBody-v0``, once.
+
+They are far apart, so that no drop is in two of them: a learned policy is judged on drops it never
+trained on and was not selected on.
+
+| range | seeds | used for |
+| --- | --- | --- |
+| :data:`REPORT_SEED` | 0 and up (200) | the landing report, ``evaluate.py``: judged on, never trained or selected on |
+| :data:`VALIDATION_SEED` | 1,000,000 and up (100) | choosing checkpoints and rounds (``train.py``, ``agents.dagger``) |
+| :data:`DEMO_SOLVE_SEED` | 2,000,000 and up | drops solved anew for demonstrations (``train.py --demo-solve``) |
+| :data:`LIBRARY_SEED_BASE` | 1,000,000,000 and up | the plan library's drops: the training drops of SAC's demonstrations and of DAgger |
+"""
+
+REPORT_SEED = 0
+VALIDATION_SEED = 1_000_000
+DEMO_SOLVE_SEED = 2_000_000
+LIBRARY_SEED_BASE = 1_000_000_000
