@@ -74,8 +74,12 @@ class BCPolicy(nn.Module):
         tmp.replace(path)
 
     @classmethod
-    def load(cls, path: str | Path) -> BCPolicy:
-        """A saved policy; ValueError (one line) if the file is missing, not one, or of another kind."""
+    def load(cls, path: str | Path, kinds: tuple[type[BCPolicy], ...] | None = None) -> BCPolicy:
+        """A saved policy; ValueError (one line) if the file is missing, not one, or of another kind.
+
+        ``kinds``: the classes the file may hold, the one its recorded kind names is built
+        (default: this class only).
+        """
         path = Path(path)
         name = cls.LABEL
         try:
@@ -86,10 +90,13 @@ class BCPolicy(nn.Module):
         except Exception as err:  # a torch/pickle error of any kind: not a model of ours
             raise ValueError(f"{name} model {path} is unreadable: {type(err).__name__}: {err}") from None
         kind = meta.get("kind", "bc")  # files of 0.4.0-0.5.0 are BC models and say nothing
-        if kind != cls.KIND:
-            raise ValueError(f"{path} holds a {kind} model, not a {cls.KIND} one")
+        chosen = next((k for k in kinds or (cls,) if k.KIND == kind), None)
+        if chosen is None:
+            if kinds is None:
+                raise ValueError(f"{path} holds a {kind} model, not a {cls.KIND} one")
+            raise ValueError(f"{path} holds neither a {' nor a '.join(k.LABEL for k in kinds)} model")
         try:
-            policy = cls(state["obs_mean"].numpy(), state["obs_std"].numpy(), payload["hidden"], meta)
+            policy = chosen(state["obs_mean"].numpy(), state["obs_std"].numpy(), payload["hidden"], meta)
             policy.load_state_dict(state)
         except Exception as err:
             raise ValueError(f"{name} model {path} is unreadable: {type(err).__name__}: {err}") from None

@@ -31,14 +31,7 @@ SHIPPED = {"dagger": PRETRAINED_DAGGER}
 def load_imitation(name: str) -> BCPolicy:
     """The imitation policy ``name``: ``"dagger"`` (the shipped one) or the path of a BC or DAgger
     ``.pt`` file (which kind, the file says); ``ValueError`` naming the file if it is neither."""
-    path = SHIPPED.get(name, Path(name))
-    for cls in (DAggerPolicy, BCPolicy):
-        try:
-            return cls.load(path)
-        except ValueError as err:
-            if "holds a" not in str(err):  # missing or unreadable: the same for every kind
-                raise
-    raise ValueError(f"{path} holds neither a DAgger nor a BC model")
+    return DAggerPolicy.load(SHIPPED.get(name, Path(name)), kinds=(DAggerPolicy, BCPolicy))
 
 
 class ResidualAction(gym.Wrapper):

@@ -49,14 +49,15 @@ def measure(model: Path, drops: int, steps: list[int], iteration_budget: int | N
                 started = time.perf_counter()
                 plan = expert.replan(obs)
                 seconds = time.perf_counter() - started
+                replanned = np.clip(plan.u_ref[0], -1, 1)
                 rows.append(
                     {
                         "seed": seed,
                         "step": k,
                         "deviation_deg": float(np.degrees(np.linalg.norm(dx[0:3]))),
                         "tracking": label.tolist(),
-                        "replanned": np.clip(plan.u_ref[0], -1, 1).tolist(),
-                        "disagreement": float(np.abs(np.clip(plan.u_ref[0], -1, 1) - label).max()),
+                        "replanned": replanned.tolist(),
+                        "disagreement": float(np.abs(replanned - label).max()),
                         "replan_meets_terminal_set": plan.solution.status in ("optimal", "feasible"),
                         "replan_seconds": seconds,
                     }

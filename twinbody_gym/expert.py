@@ -131,7 +131,7 @@ class ExpertPolicy:
         started from the rest of index ``index``'s current plan where it has one. The expert's own
         plans stay as they are: this is the label a re-planning expert would give, ``replan(obs).u_ref[0]``.
         """
-        t = -obs[Obs.com_speed] / self.params.gravity
+        t = self._time_since_release(obs)
         warm = None
         plan = self.plans.get(index)
         if plan is not None:
@@ -150,7 +150,7 @@ class ExpertPolicy:
 
     # ------------------------------------------------------------------ internals
     def _act(self, index: int, obs: Array, episode_start: bool) -> Array:
-        t = -obs[Obs.com_speed] / self.params.gravity  # released at rest: v_z = -g t
+        t = self._time_since_release(obs)
         last = self._last.get(index)
         if episode_start or last is None or index not in self.plans:
             new_drop = True
@@ -169,6 +169,9 @@ class ExpertPolicy:
         dx = self._error(plan.x_ref[max(k, 0)], obs)
         self.deviation[index] = dx
         return np.clip(plan.u_ref[k] - plan.gains[k] @ dx, -1.0, 1.0)
+
+    def _time_since_release(self, obs: Array) -> float:
+        return -obs[Obs.com_speed] / self.params.gravity  # released at rest: v_z = -g t
 
     def _hold(self, obs: Array) -> Array:
         """Torques that stop the hinges within one control period (the locked-momentum inertia
