@@ -13,7 +13,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet "$(TORCH)"
-	$(PY) -m pip install --quiet -e ".[train,zoo,minari,test]"
+	$(PY) -m pip install --quiet -e ".[train,zoo,minari,ray,test]"
 	touch $@
 
 setup: $(VENV)/.installed
@@ -32,8 +32,8 @@ evaluate: setup
 
 # The expert solves the paper's two drops, figures in docs/.
 demo: setup
-	$(PY) -m twinbody_gym.optimal_control --case 1 --plot docs/case1.png
-	$(PY) -m twinbody_gym.optimal_control --case 2 --plot docs/case2.png
+	$(PY) -m twinbody_gym.ocp --case 1 --plot docs/case1.png
+	$(PY) -m twinbody_gym.ocp --case 2 --plot docs/case2.png
 
 test: setup
 	$(PY) -m ruff check .

@@ -3,33 +3,36 @@
     python evaluate.py                                   # shipped SAC, DAgger, expert, BC, zero, random; 200 drops
     python evaluate.py --model runs/X/model.zip --policies sac,zero --episodes 50 --json report.json
     python evaluate.py --plots docs/report                # PNG figures too
+    python evaluate.py --policies expert --workers 8      # the drops spread over 8 processes (or --backend ray)
 
 Drop ``i`` is ``env.reset(seed=SEED + i)``. Per policy: landing success rate with its 95% Wilson
 interval, mean torque energy (N²·m²·s), energy relative to the expert on the drops both land,
 orientation error at landing (median, 95th percentile), the largest residual rate at landing, and
-the wall time per decision. The paper's two cases (Table I) are run too. Errors in the arguments
+the wall time per decision. The paper's two cases (Table I) are run too. By default everything runs
+in this process, one drop after another, so the decision times are those of an idle core; with
+``--workers`` or ``--backend ray`` the drops are spread (the landings are the same; the random
+policy's draws are not). Errors in the arguments
 (a missing model file, an unknown policy or env id) print one line and exit with status 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
-import zipfile
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 
 import twinbody_gym
-from agents.baselines import RandomPolicy, ZeroTorquePolicy
-from agents.evaluation import Trajectory, run_episode, run_policy, summarize
-from agents.sac import PRETRAINED_MODEL
+from agents.evaluation import EpisodeRecord, Trajectory, run_episode, run_policy, summarize
+from agents.registry import POLICIES, PolicyLoadError
+from twinbody_gym.ids import CASE_ENV_IDS, ENV_ID
+from twinbody_gym.parallel import BackendError, add_backend_arguments, backend_from_args
 from twinbody_gym.seeds import REPORT_SEED
 
-POLICIES = ("sac", "dagger", "expert", "bc", "zero", "random")
-CASE_ENVS = {1: "TwinBody-Case1-v0", 2: "TwinBody-Case2-v0"}
 #: The report's drops: env.reset(seed=SEED + i), i < DEFAULT_EPISODES (seed 0 by default).
 DEFAULT_EPISODES = 200
 
@@ -40,23 +43,20 @@ class UsageError(Exception):
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument(
-        "--model", type=Path, default=None, help=f"SAC model .zip (default: the shipped {PRETRAINED_MODEL.name})"
-    )
-    parser.add_argument(
-        "--bc-model", type=Path, default=None, help="behaviour-cloning model .pt (default: the shipped one)"
-    )
-    parser.add_argument(
-        "--dagger-model", type=Path, default=None, help="DAgger model .pt (default: the shipped one)"
-    )
+    for entry in POLICIES.values():
+        if entry.option is not None:
+            parser.add_argument(
+                entry.option, type=Path, default=None, help=f"{entry.name} policy file (default: the shipped {entry.shipped.name})"
+            )
     parser.add_argument("--policies", default=",".join(POLICIES), help=f"comma-separated, from {', '.join(POLICIES)}")
-    parser.add_argument("--env", default="TwinBody-v0", help="env id of the drops (default TwinBody-v0)")
+    parser.add_argument("--env", default=ENV_ID, help=f"env id of the drops (default {ENV_ID})")
     parser.add_argument(
         "--episodes", type=int, default=DEFAULT_EPISODES, help=f"number of drops (default {DEFAULT_EPISODES})"
     )
     parser.add_argument(
         "--seed", type=int, default=REPORT_SEED, help=f"drop i is reset(seed=SEED + i) (default {REPORT_SEED})"
     )
+    add_backend_arguments(parser, workers=1)
     parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the full report here")
     parser.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write PNG figures here")
     parser.add_argument("--no-cases", action="store_true", help="skip the paper's two cases")
@@ -78,92 +78,78 @@ def check_args(args: argparse.Namespace) -> list[str]:
     return list(dict.fromkeys(names))
 
 
-def load_sac(path: Path | None):
-    """The learned policy: SAC, or the algorithm its run's configuration names (TQC, CrossQ), read
-    from ``config.json`` of its run folder or the ``.config.json`` beside it."""
-    from agents.models import load_model
-    from agents.sac import CONFIG_FILE, SACConfig
+_WORKER_POLICIES: dict[tuple, Any] = {}
 
-    path = PRETRAINED_MODEL if path is None else path
-    if not path.is_file():
-        raise UsageError(f"model file not found: {path}")
+
+def fly(name: str, path: Path | None, env_id: str, drops: int, seeds: list[int]) -> list[EpisodeRecord]:
+    """The policy on the drops ``seeds`` of ``env_id``, in a worker (policy and env built once per worker)."""
+    key = (name, path, env_id, drops)
+    if key not in _WORKER_POLICIES:
+        env = gym.make(env_id)
+        _WORKER_POLICIES[key] = (env, POLICIES[name].load(env, path, drops))
+    env, policy = _WORKER_POLICIES[key]
+    return [run_episode(env, policy, seed, name) for seed in seeds]
+
+
+def policy_file(args: argparse.Namespace, name: str) -> Path | None:
+    """The file ``--<name>-model`` points the policy at (``None``: the shipped one, or no file)."""
+    dest = POLICIES[name].dest
+    return None if dest is None else getattr(args, dest)
+
+
+def load_policy(name: str, env: gym.Env | None, path: Path | None = None, drops: int = 1) -> Any:
+    """The policy ``name`` of :data:`agents.registry.POLICIES`; a bad file is a :class:`UsageError`."""
     try:
-        configs = [path.with_suffix(".config.json"), path.parent / CONFIG_FILE, path.parent.parent / CONFIG_FILE]
-        config = next((SACConfig.read(c) for c in configs if c.is_file()), SACConfig())
-        model = load_model(config, path, device="cpu")
-        if config.residual_of is None:
-            return model
-        from agents.residual import ResidualPolicy, load_imitation
-
-        return ResidualPolicy(load_imitation(config.residual_of), model, config.residual_scale)
-    except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError, OSError) as err:
-        raise UsageError(f"cannot read model file {path}: {type(err).__name__}: {err}") from None
-
-
-def load_imitation(name: str, path: Path | None):
-    """The behaviour-cloning (``"bc"``) or DAgger (``"dagger"``) policy at ``path`` (default: the
-    shipped one); a missing file or one of another kind is a :class:`UsageError`."""
-    from agents.bc import PRETRAINED_BC, BCPolicy
-    from agents.dagger import PRETRAINED_DAGGER, DAggerPolicy
-
-    cls, shipped = {"bc": (BCPolicy, PRETRAINED_BC), "dagger": (DAggerPolicy, PRETRAINED_DAGGER)}[name]
-    try:
-        return cls.load(shipped if path is None else path)
-    except ValueError as err:
+        return POLICIES[name].load(env, path, drops)
+    except PolicyLoadError as err:
         raise UsageError(str(err)) from None
 
 
-def make_policy(name: str, env: gym.Env, learned: dict[str, Any], drops: int = 1) -> Any:
-    if name in learned:
-        return learned[name]
-    if name == "zero":
-        return ZeroTorquePolicy()
-    if name == "random":
-        return RandomPolicy(seed=0)
-    from twinbody_gym.expert import ExpertPolicy
-    from twinbody_gym.optimal_control import JIT_MIN_SOLVES, Weights
+def load_sac(path: Path | None):
+    """The SAC policy at ``path`` (default: the shipped one), as the report flies it."""
+    return load_policy("sac", None, path)
 
-    base = env.unwrapped
-    weights = Weights.for_case(base.case) if base.case else None
-    expert = ExpertPolicy.for_env(env, weights=weights, jit=drops >= JIT_MIN_SOLVES)
-    expert.ocp.compile()  # before the clock runs: the decision times are those of solves, not of the compiler
-    return expert
+
+def _shown(path: Path | None, name: str) -> str:
+    shipped = POLICIES[name].shipped
+    return str(path) if path is not None else f"agents/pretrained/{shipped.name}"
 
 
 def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
-    sac = load_sac(args.model) if "sac" in names else None
-    learned = {"sac": sac}
-    learned.update({n: load_imitation(n, getattr(args, f"{n}_model")) for n in ("bc", "dagger") if n in names})
-    env = gym.make(args.env)
     seeds = list(range(args.seed, args.seed + args.episodes))
+    # Learned policies are loaded once (before any env: a bad file fails fast); the expert per env.
+    loaded = {n: load_policy(n, None, policy_file(args, n)) for n in names if not POLICIES[n].per_env}
+
+    def policy(name: str, env: gym.Env, drops: int = 1) -> Any:
+        return loaded[name] if name in loaded else load_policy(name, env, policy_file(args, name), drops)
+
+    env = gym.make(args.env)
+    backend = backend_from_args(args, items=len(seeds))
     # The expert first: the other policies' energy ratios are taken against it.
     order = sorted(names, key=lambda n: n != "expert")
-    records = {
-        n: run_policy(env, make_policy(n, env, learned, len(seeds)), seeds, n, progress=not args.no_progress)
-        for n in order
-    }
+    records = {}
+    with backend:
+        for n in order:
+            if backend.name == "process" and backend.workers == 1:  # in this process, as the report's timings are
+                records[n] = run_policy(env, policy(n, env, len(seeds)), seeds, n, progress=not args.no_progress)
+            else:
+                work = functools.partial(fly, n, policy_file(args, n), args.env, len(seeds))
+                records[n] = backend.map(work, seeds, chunk=10, desc=f"{n:>8}", progress=not args.no_progress)
     expert = records.get("expert")
-    report: dict[str, Any] = {
-        "env": args.env,
-        "seed": args.seed,
-        "episodes": args.episodes,
-        "model": None if sac is None else str(args.model or f"agents/pretrained/{PRETRAINED_MODEL.name}"),
-        "bc_model": None if "bc" not in learned else str(args.bc_model or "agents/pretrained/bc_TwinBody-v0.pt"),
-        "dagger_model": None
-        if "dagger" not in learned
-        else str(args.dagger_model or "agents/pretrained/dagger_TwinBody-v0.pt"),
-        "policies": {n: summarize(records[n], expert) for n in names},
-        "drops": [r.to_dict() for n in names for r in records[n]],
-    }
+    report: dict[str, Any] = {"env": args.env, "seed": args.seed, "episodes": args.episodes}
+    for name, key in (("sac", "model"), ("bc", "bc_model"), ("dagger", "dagger_model")):
+        report[key] = _shown(policy_file(args, name), name) if name in loaded else None
+    report["policies"] = {n: summarize(records[n], expert) for n in names}
+    report["drops"] = [r.to_dict() for n in names for r in records[n]]
     if not args.no_cases:
         report["cases"] = {}
         report["trajectories"] = {}
-        for case, env_id in CASE_ENVS.items():
+        for case, env_id in CASE_ENV_IDS.items():
             case_env = gym.make(env_id)
             report["cases"][f"case{case}"], report["trajectories"][f"case{case}"] = {}, {}
             for n in names:
                 traj = Trajectory()
-                record = run_episode(case_env, make_policy(n, case_env, learned), seed=0, name=n, trajectory=traj)
+                record = run_episode(case_env, policy(n, case_env), seed=0, name=n, trajectory=traj)
                 report["cases"][f"case{case}"][n] = record.to_dict()
                 report["trajectories"][f"case{case}"][n] = traj
     return report
@@ -229,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         names = check_args(args)
         report = evaluate(args, names)
-    except UsageError as err:
+    except (UsageError, BackendError) as err:
         print(f"evaluate.py: error: {err}", file=sys.stderr)
         return 2
     print_table(report)

@@ -10,7 +10,7 @@ new drops instead): seconds, not minutes, since a library drop is flown from its
 
 The run folder holds ``config.json`` (the exact configuration), ``demos.npz`` (the expert's
 transitions), ``checkpoints/`` (a model every ``checkpoint_freq`` steps and the newest replay
-buffer), ``eval/`` (SB3's ``evaluations.npz`` and ``best_model.zip``, and ``landing.npz`` with the
+buffer), ``eval/`` (``evaluations.npz`` in SB3's layout and ``best_model.zip``, and ``landing.npz`` with the
 success, energy and orientation error of every evaluation drop and the wall clock), ``tb/``
 (TensorBoard), ``0.monitor.csv`` (every training episode), ``model.zip`` (the final model) and
 ``final_eval.json``. Ctrl-C saves a checkpoint and exits; ``--resume`` picks it up.
@@ -20,139 +20,22 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 import time
 from datetime import datetime
 from pathlib import Path
 
-import numpy as np
-from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.monitor import Monitor
 
+from agents.callbacks import Checkpoints, LandingEval, latest_checkpoint
 from agents.demonstrations import library_seeds, load_or_collect
 from agents.evaluation import run_policy, summarize
 from agents.models import load_model, make_model, pretrain_actor
 from agents.replay import DemoReplayBuffer, add_to_buffer
 from agents.residual import load_imitation, residual_demonstrations
 from agents.sac import FixedDrops, SACConfig, eval_seeds, make_env, make_training_env
-
-CHECKPOINT_PREFIX = "sac"
-_CHECKPOINT = re.compile(rf"{CHECKPOINT_PREFIX}_(\d+)_steps\.zip$")
-
-
-class Checkpoints(CheckpointCallback):
-    """SB3's checkpoints, keeping only the newest replay buffer (each is hundreds of MB)."""
-
-    def _on_step(self) -> bool:
-        saved = self.n_calls % self.save_freq == 0
-        result = super()._on_step()
-        if saved:
-            prune_buffers(Path(self.save_path), keep=self.num_timesteps)
-        return result
-
-    def save_now(self) -> Path:
-        path = Path(self._checkpoint_path(extension="zip"))
-        self.model.save(path)
-        self.model.save_replay_buffer(self._checkpoint_path("replay_buffer_", extension="pkl"))
-        prune_buffers(Path(self.save_path), keep=self.num_timesteps)
-        return path
-
-
-class LandingEval(EvalCallback):
-    """SB3's periodic evaluation, plus the landings' torque energy and orientation error and the wall clock.
-
-    Beside SB3's ``evaluations.npz`` it writes ``landing.npz``: per evaluation ``timesteps``,
-    ``wall_time`` (s of training, summed over resumed sessions), and per drop ``success``,
-    ``energy`` (N²·m²·s) and ``orientation_error_deg``; also logged to TensorBoard. Every evaluation
-    flies the same drops in the same order (``drops.rewind()``), and ``best_model.zip`` is the model
-    of the highest success rate (the report's measure; ties go to the earlier), not of the highest
-    mean reward.
-    """
-
-    def __init__(self, *args, drops: FixedDrops, best_path: Path, wall_offset: float = 0.0, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.drops = drops
-        self.best_path = best_path
-        self.best_success = -1.0
-        self.wall_offset = wall_offset
-        self.history: dict[str, list] = {k: [] for k in LANDING_KEYS}
-        self._drops: dict[str, list] = {"energy": [], "orientation_error_deg": []}
-
-    def _init_callback(self) -> None:
-        super()._init_callback()
-        self._started = time.time()
-
-    def _log_success_callback(self, locals_, globals_) -> None:
-        super()._log_success_callback(locals_, globals_)
-        info = locals_["info"]
-        if locals_["done"]:
-            self._drops["energy"].append(info["torque_energy_total"])
-            self._drops["orientation_error_deg"].append(info.get("orientation_error_deg", np.nan))
-
-    def _on_step(self) -> bool:
-        if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
-            self._drops = {"energy": [], "orientation_error_deg": []}
-            self.drops.rewind()
-            result = super()._on_step()
-            success = float(np.mean(self._is_success_buffer))
-            if success > self.best_success:
-                self.best_success = success
-                self.model.save(self.best_path)
-            h = self.history
-            h["timesteps"].append(self.num_timesteps)
-            h["wall_time"].append(self.wall_offset + time.time() - self._started)
-            h["success"].append(list(self._is_success_buffer))
-            h["energy"].append(self._drops["energy"])
-            h["orientation_error_deg"].append(self._drops["orientation_error_deg"])
-            self.logger.record("eval/energy_mean", float(np.mean(self._drops["energy"])))
-            self.logger.record(
-                "eval/orientation_error_deg_median", float(np.nanmedian(self._drops["orientation_error_deg"]))
-            )
-            if self.log_path is not None:
-                np.savez(Path(self.log_path).parent / "landing.npz", **{k: np.asarray(v) for k, v in h.items()})
-            return result
-        return super()._on_step()
-
-    def restore(self, log_path: Path) -> None:
-        """Carry on the records of the sessions before a resume (SB3 would start its files afresh)."""
-        file = log_path / "evaluations.npz"
-        if file.exists():
-            with np.load(file) as old:
-                self.evaluations_timesteps = list(old["timesteps"])
-                self.evaluations_results = [list(r) for r in old["results"]]
-                self.evaluations_length = [list(r) for r in old["ep_lengths"]]
-                if "successes" in old:
-                    self.evaluations_successes = [list(r) for r in old["successes"]]
-                if len(old["results"]):
-                    self.best_mean_reward = float(np.max(np.mean(old["results"], axis=1)))
-        file = log_path / "landing.npz"
-        if file.exists():
-            with np.load(file) as old:
-                self.history = {k: [list(v) if np.ndim(v) else v.item() for v in old[k]] for k in LANDING_KEYS}
-            if self.history["wall_time"]:
-                self.wall_offset = self.history["wall_time"][-1]
-                self.best_success = max(float(np.mean(s)) for s in self.history["success"])
-
-
-LANDING_KEYS = ("timesteps", "wall_time", "success", "energy", "orientation_error_deg")
-
-
-def prune_buffers(directory: Path, keep: int) -> None:
-    for path in directory.glob(f"{CHECKPOINT_PREFIX}_replay_buffer_*_steps.pkl"):
-        if path.name != f"{CHECKPOINT_PREFIX}_replay_buffer_{keep}_steps.pkl":
-            path.unlink()
-
-
-def latest_checkpoint(run_dir: Path) -> tuple[Path, Path | None, int]:
-    """The newest checkpoint model of a run, its replay buffer (if kept) and its step count."""
-    found = [(int(m.group(1)), p) for p in (run_dir / "checkpoints").glob("*.zip") if (m := _CHECKPOINT.search(p.name))]
-    if not found:
-        raise FileNotFoundError(f"no checkpoint {CHECKPOINT_PREFIX}_<steps>_steps.zip in {run_dir / 'checkpoints'}")
-    steps, path = max(found)
-    buffer = path.with_name(f"{CHECKPOINT_PREFIX}_replay_buffer_{steps}_steps.pkl")
-    return path, (buffer if buffer.exists() else None), steps
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -279,12 +162,7 @@ def train(config: SACConfig, run_dir: Path, resume: bool, progress: bool = True)
         return 0
 
     per_env = max(1, config.n_envs)
-    checkpoints = Checkpoints(
-        save_freq=max(1, config.checkpoint_freq // per_env),
-        save_path=str(run_dir / "checkpoints"),
-        name_prefix=CHECKPOINT_PREFIX,
-        save_replay_buffer=True,
-    )
+    checkpoints = Checkpoints(save_freq=max(1, config.checkpoint_freq // per_env), save_path=run_dir / "checkpoints")
     drops = make_eval_env(config)
     evaluation = LandingEval(
         Monitor(drops),
@@ -292,9 +170,7 @@ def train(config: SACConfig, run_dir: Path, resume: bool, progress: bool = True)
         best_path=run_dir / "eval" / "best_model.zip",
         n_eval_episodes=config.eval_episodes,
         eval_freq=max(1, config.eval_freq // per_env),
-        log_path=str(run_dir / "eval"),
-        deterministic=True,
-        verbose=0,
+        log_path=run_dir / "eval",
         wall_offset=demo_seconds,
     )
     evaluation.restore(run_dir / "eval")

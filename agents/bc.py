@@ -25,8 +25,7 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from agents.dataset import DATASET_ID
-
-PRETRAINED_BC = Path(__file__).parent / "pretrained" / "bc_TwinBody-v0.pt"
+from agents.shipped import PRETRAINED_BC
 
 
 def mlp(sizes: list[int]) -> nn.Sequential:

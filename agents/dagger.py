@@ -61,18 +61,20 @@ import torch as th
 import twinbody_gym  # noqa: F401  (registers the env ids)
 from agents.bc import BCPolicy, fit
 from agents.evaluation import run_policy
-from twinbody_gym.envs.twinbody_v0 import Obs
-from twinbody_gym.library import DEFAULT_LIBRARY, STATUSES, LibraryError, PlanLibrary
-from twinbody_gym.parallel import default_workers, map_chunks, process_expert
+from agents.shipped import PRETRAINED_DAGGER  # noqa: F401  (re-exported)
+from twinbody_gym.expert import process_expert
+from twinbody_gym.ids import ENV_ID
+from twinbody_gym.library import DEFAULT_LIBRARY, LibraryError, PlanLibrary
+from twinbody_gym.observation import Obs
+from twinbody_gym.parallel import default_workers, map_chunks
+from twinbody_gym.rollout import episode
 from twinbody_gym.seeds import VALIDATION_SEED
 from twinbody_gym.symmetry import mirror_action, mirror_observation
 
 #: The DAgger policy shipped with the repository (``python -m agents.dagger``; see the README).
-PRETRAINED_DAGGER = Path(__file__).parent / "pretrained" / "dagger_TwinBody-v0.pt"
 CONFIG_FILE = "config.json"
 ROUNDS_FILE = "rounds.json"
 BEST_FILE = "best.pt"
-_SOLVED = (STATUSES.index("optimal"), STATUSES.index("feasible"))
 #: Orientation deviations (deg) from the label's plan that ``rounds.json`` counts labels beyond.
 DEVIATION_BANDS_DEG = (5.0, 20.0, 45.0)
 
@@ -131,7 +133,7 @@ class DAggerPolicy(BCPolicy):
 class DAggerConfig:
     """A DAgger run: the training drops, the rounds, the network and its fit."""
 
-    env_id: str = "TwinBody-v0"
+    env_id: str = ENV_ID
     #: The plan library whose solved drops are the training drops ("default": the shipped one).
     library: str = "default"
     #: How many of its solved drops (lowest seeds first); ``None``: all of them.
@@ -202,18 +204,10 @@ def training_seeds(config: DAggerConfig) -> list[int]:
     """The training drops: the solved drops of the config's library, lowest seeds first, checked
     against the env (:class:`DAggerError` naming the file and the mismatch)."""
     path = config.library_path()
-    base = gym.make(config.env_id).unwrapped
-    if not base.default_target.yaw_free:
-        raise DAggerError(f"{config.env_id} has an orientation target, which no plan library serves")
     try:
-        library = PlanLibrary.load(path, base.params, base.dt, base.default_target.face)
+        solved = PlanLibrary.for_env(path, gym.make(config.env_id)).solved_seeds()
     except LibraryError as err:
         raise DAggerError(str(err)) from None
-    if library.header["env_id"] != config.env_id:
-        raise DAggerError(f"{path} holds drops of {library.header['env_id']}, not of {config.env_id}")
-    rows = library.rows
-    order = np.argsort(rows["seed"], kind="stable")
-    solved = [int(s) for s in rows["seed"][order[np.isin(rows["status"][order], _SOLVED)]]]
     if config.drops is not None and config.drops > len(solved):
         raise DAggerError(f"drops={config.drops} asked for, but {path} holds only {len(solved)} solved drops")
     return solved[: config.drops]
@@ -223,7 +217,7 @@ def training_seeds(config: DAggerConfig) -> list[int]:
 _LEARNERS: dict[str, DAggerPolicy] = {}
 
 
-def _fly(
+def fly(
     env_id: str, library: str, model: str | None, beta: float, rng_key: tuple[int, int], seeds: list[int]
 ) -> list[dict[str, Any]]:
     """Fly the drops ``seeds`` (in a worker process): per drop its visited observations, the
@@ -241,25 +235,30 @@ def _fly(
     out = []
     for seed in seeds:
         rng = np.random.default_rng([*rng_key, seed])  # (run seed, round, drop): the same whatever the workers
-        obs, _ = env.reset(seed=seed)
-        steps: dict[str, list] = {"obs": [], "label": [], "by_expert": [], "deviation": []}
-        start, done = True, False
-        while not done:
-            label, _ = expert.predict(obs, episode_start=np.array([start]))
-            if start and expert.plans[0].solution.iterations > 0:
-                raise DAggerError(f"drop {seed} is not stored in {library}: its label would need a solve")
-            start = False
-            by_expert = learner is None or rng.random() < beta
-            action = label if by_expert else learner.predict(obs)[0]
-            dx = expert.deviation[0]
-            steps["obs"].append(obs)
-            steps["label"].append(label)
-            steps["by_expert"].append(by_expert)
-            steps["deviation"].append(np.full(10, np.nan) if dx is None else dx)
-            obs, _, terminated, truncated, info = env.step(action)
-            done = terminated or truncated
-        out.append({**{k: np.asarray(v) for k, v in steps.items()}, "success": bool(info["is_success"])})
+        flier = _Mixture(expert, learner, beta, rng, f"drop {seed} is not stored in {library}")
+        last = episode(env, flier, seed)[-1]
+        out.append({**{k: np.asarray(v) for k, v in flier.steps.items()}, "success": bool(last.info["is_success"])})
     return out
+
+
+class _Mixture:
+    """What flies a drop in a round: the expert with probability ``beta`` at each step, else the
+    learner; it records the expert's label at every visited state (and the plan deviation)."""
+
+    def __init__(self, expert: Any, learner: DAggerPolicy | None, beta: float, rng: np.random.Generator, what: str):
+        self.expert, self.learner, self.beta, self.rng, self.what = expert, learner, beta, rng, what
+        self.steps: dict[str, list] = {"obs": [], "label": [], "by_expert": [], "deviation": []}
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        label, _ = self.expert.predict(obs, episode_start=episode_start)
+        if episode_start[0] and self.expert.plans[0].solution.iterations > 0:
+            raise DAggerError(f"{self.what}: its label would need a solve")
+        by_expert = self.learner is None or self.rng.random() < self.beta
+        action = label if by_expert else self.learner.predict(obs)[0]
+        dx = self.expert.deviation[0]
+        for key, value in zip(self.steps, (obs, label, by_expert, np.full(10, np.nan) if dx is None else dx)):
+            self.steps[key].append(value)
+        return action, state
 
 
 def deviation_summary(deviation: np.ndarray) -> dict[str, Any]:
@@ -332,7 +331,7 @@ class DAggerRun:
         started = time.time()
         if not self.round_file(i).exists():  # flown, not yet fitted: reuse the labels
             model = None if i == 0 else str(self.model_file(i - 1))
-            work = functools.partial(_fly, cfg.env_id, str(cfg.library_path()), model, cfg.beta(i), (cfg.seed, i))
+            work = functools.partial(fly, cfg.env_id, str(cfg.library_path()), model, cfg.beta(i), (cfg.seed, i))
             workers = cfg.workers or default_workers(len(self.seeds))
             flights = map_chunks(work, self.seeds, workers, chunk=25, desc=f"round {i} flights", progress=self.progress)
             arrays = {k: np.concatenate([f[k] for f in flights]) for k in ("obs", "label", "by_expert", "deviation")}

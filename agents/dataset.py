@@ -32,12 +32,14 @@ import gymnasium as gym
 import numpy as np
 
 import twinbody_gym
-from twinbody_gym.library import LIBRARY_SEED_BASE, STATUSES, PlanLibrary
-from twinbody_gym.optimal_control import JIT_MIN_SOLVES
-from twinbody_gym.parallel import default_workers, map_chunks, process_expert
+from twinbody_gym.expert import process_expert
+from twinbody_gym.ids import ENV_ID
+from twinbody_gym.library import LIBRARY_SEED_BASE, PlanLibrary
+from twinbody_gym.ocp import JIT_MIN_SOLVES
+from twinbody_gym.parallel import Backend, BackendError, add_backend_arguments, backend_from_args, map_chunks
+from twinbody_gym.rollout import rollout
 
 DATASET_ID = "twinbody/TwinBody-v0/expert-v0"
-ENV_ID = "TwinBody-v0"
 CODE_PERMALINK = "https://github.com/twinbody-gym/twinbody_gym/blob/main/agents/dataset.py"
 INFO_KEYS = ("is_success", "orientation_error_deg", "torque_energy", "max_rate")
 
@@ -52,20 +54,14 @@ def _episodes(jit: bool, seeds: list[int]) -> list[dict[str, Any]]:
         observations, actions, rewards, terms, truncs = [obs], [], [], [], []
         infos: dict[str, list] = {k: [False if k == "is_success" else np.nan] for k in INFO_KEYS}  # reset's info
         infos["torque_energy"][0] = 0.0
-        start = True
-        while True:
-            action, _ = expert.predict(obs, episode_start=np.array([start]))
-            start = False
-            obs, reward, terminated, truncated, info = env.step(action)
-            observations.append(obs)
-            actions.append(action)
-            rewards.append(reward)
-            terms.append(terminated)
-            truncs.append(truncated)
+        for step in rollout(env, expert, obs=obs):
+            observations.append(step.next_obs)
+            actions.append(step.action)
+            rewards.append(step.reward)
+            terms.append(step.terminated)
+            truncs.append(step.truncated)
             for k in INFO_KEYS:
-                infos[k].append(info.get(k, np.nan))
-            if terminated or truncated:
-                break
+                infos[k].append(step.info.get(k, np.nan))
         out.append(
             {
                 "seed": seed,
@@ -103,8 +99,16 @@ def _metadata(env: gym.Env, episodes: int) -> tuple[dict[str, Any], dict[str, st
     return standard, ours
 
 
-def build(dataset_id: str, episodes: int, workers: int | None = None, progress: bool = True, overwrite: bool = False):
-    """Fly the expert on the first ``episodes`` library drops and write the dataset."""
+def build(
+    dataset_id: str,
+    episodes: int,
+    workers: int | None = None,
+    progress: bool = True,
+    overwrite: bool = False,
+    backend: Backend | None = None,
+):
+    """Fly the expert on the first ``episodes`` library drops (on ``backend``, default ``workers``
+    local processes) and write the dataset."""
     import minari
     from minari.data_collector import EpisodeBuffer
     from minari.storage import get_dataset_path
@@ -116,13 +120,12 @@ def build(dataset_id: str, episodes: int, workers: int | None = None, progress: 
     library = PlanLibrary.default(env.unwrapped.params, env.unwrapped.dt, "back")
     if library is None:
         raise ValueError("the default plan library is missing or does not fit TwinBody-v0")
-    solved = library.rows["status"] <= STATUSES.index("feasible")
-    seeds = sorted(int(s) for s in library.rows["seed"][solved])[:episodes]
+    seeds = library.solved_seeds()[:episodes]
     if len(seeds) < episodes:
         raise ValueError(f"the default plan library has {len(seeds)} solved drops, fewer than {episodes}")
     work = functools.partial(_episodes, len(seeds) >= JIT_MIN_SOLVES)
-    data = map_chunks(work, seeds, workers or default_workers(len(seeds)), chunk=10, desc="expert episodes",
-                      unit="episode", progress=progress)  # fmt: skip
+    data = map_chunks(work, seeds, workers, chunk=10, desc="expert episodes", unit="episode", progress=progress,
+                      backend=backend)  # fmt: skip
     buffers = [
         EpisodeBuffer(
             id=i,
@@ -193,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     b = sub.add_parser("build")
     b.add_argument("--id", default=DATASET_ID)
     b.add_argument("--episodes", type=int, default=2000, help="solved library drops to fly (default 2000)")
-    b.add_argument("--workers", type=int, default=None)
+    add_backend_arguments(b)
     b.add_argument("--overwrite", action="store_true")
     b.add_argument("--no-progress", dest="progress", action="store_false")
     i = sub.add_parser("info")
@@ -201,10 +204,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.command == "build":
-            dataset = build(args.id, args.episodes, args.workers, args.progress, args.overwrite)
+            backend = backend_from_args(args, items=args.episodes)
+            dataset = build(args.id, args.episodes, progress=args.progress, overwrite=args.overwrite, backend=backend)
         else:
             dataset = load(args.id)
-    except (ValueError, FileExistsError) as err:
+    except (ValueError, FileExistsError, BackendError) as err:
         print(f"dataset: error: {err}", file=sys.stderr)
         return 2
     print(f"{args.id}: {dataset.total_episodes} episodes, {dataset.total_steps} steps")

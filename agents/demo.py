@@ -9,8 +9,10 @@ from __future__ import annotations
 import numpy as np
 
 from twinbody_gym.expert import ExpertPolicy
-from twinbody_gym.optimal_control import Weights
+from twinbody_gym.ids import CASE_ENV_IDS
+from twinbody_gym.ocp import Weights
 from twinbody_gym.plotting import pyplot
+from twinbody_gym.rollout import rollout
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -24,7 +26,7 @@ def main(argv: list[str] | None = None) -> None:
     import twinbody_gym  # noqa: F401  (registers the envs)
 
     parser = argparse.ArgumentParser(description=main.__doc__)
-    parser.add_argument("--env", default="TwinBody-Case1-v0")
+    parser.add_argument("--env", default=CASE_ENV_IDS[1])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--frames", metavar="PNG", help="save 6 frames of the fall side by side here")
     args = parser.parse_args(argv)
@@ -33,12 +35,10 @@ def main(argv: list[str] | None = None) -> None:
     expert = ExpertPolicy.for_env(env, weights=Weights.for_case(case) if case else None)
     obs, _ = env.reset(seed=args.seed)
     frames = [env.render()] if args.frames else []
-    while True:
-        obs, _, terminated, truncated, info = env.step(expert.predict(obs)[0])
+    for step in rollout(env, expert, obs=obs):
         if args.frames:
             frames.append(env.render())
-        if terminated or truncated:
-            break
+        info = step.info
     sol = expert.plans[0].solution
     print(f"{args.env} seed {args.seed}: plan {sol.status} in {sol.solve_time:.2f} s")
     print(

@@ -23,9 +23,11 @@ import gymnasium as gym
 import numpy as np
 
 from agents.sac import SACConfig, make_training_env
-from twinbody_gym.library import DEFAULT_LIBRARY, STATUSES, LibraryError, PlanLibrary
-from twinbody_gym.optimal_control import JIT_MIN_SOLVES
-from twinbody_gym.parallel import default_workers, map_chunks, process_expert
+from twinbody_gym.expert import process_expert
+from twinbody_gym.library import DEFAULT_LIBRARY, PlanLibrary
+from twinbody_gym.ocp import JIT_MIN_SOLVES
+from twinbody_gym.parallel import default_workers, map_chunks
+from twinbody_gym.rollout import rollout
 
 DEMO_FILE = "demos.npz"
 _FIELDS = ("obs", "next_obs", "action", "reward", "done", "success")
@@ -38,18 +40,8 @@ def library_path(config: SACConfig) -> Path:
 def library_seeds(config: SACConfig) -> list[int]:
     """The solved drops among the first ``demo_drops`` of the run's plan library, checked against
     the run's env (:class:`~twinbody_gym.library.LibraryError` naming the file and the mismatch)."""
-    path = library_path(config)
-    base = gym.make(config.env_id).unwrapped
-    target = base.default_target.face if base.default_target.yaw_free else None
-    if target is None:
-        raise LibraryError(f"{config.env_id} has an orientation target, which no plan library serves; use demo_solve")
-    library = PlanLibrary.load(path, base.params, base.dt, target)
-    if library.header["env_id"] != config.env_id:
-        raise LibraryError(f"{path} holds drops of {library.header['env_id']}, not of {config.env_id}")
-    rows = library.rows
-    order = np.argsort(rows["seed"], kind="stable")[: config.demo_drops]
-    solved = np.isin(rows["status"][order], [STATUSES.index("optimal"), STATUSES.index("feasible")])
-    return [int(s) for s in rows["seed"][order[solved]]]
+    library = PlanLibrary.for_env(library_path(config), gym.make(config.env_id))
+    return library.solved_seeds(among_first=config.demo_drops)
 
 
 def _expert_episodes(config: SACConfig, jit: bool, library: str, seeds: list[int]) -> list[dict[str, list]]:
@@ -59,16 +51,9 @@ def _expert_episodes(config: SACConfig, jit: bool, library: str, seeds: list[int
     episodes = []
     for seed in seeds:
         data: dict[str, list] = {k: [] for k in _FIELDS}
-        obs, _ = env.reset(seed=seed)
-        episode_start, done = True, False
-        while not done:
-            action, _ = expert.predict(obs, episode_start=np.array([episode_start]))
-            episode_start = False
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            done = terminated or truncated
-            for key, value in zip(_FIELDS, (obs, next_obs, action, reward, terminated, info["is_success"])):
+        for s in rollout(env, expert, seed):
+            for key, value in zip(_FIELDS, (s.obs, s.next_obs, s.action, s.reward, s.terminated, s.info["is_success"])):
                 data[key].append(value)
-            obs = next_obs
         episodes.append(data)
     return episodes
 

@@ -9,13 +9,14 @@ exactly the same drops. Success is the env's ``info["is_success"]`` at landing
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
+
+from twinbody_gym.rollout import rollout
 
 
 @dataclass
@@ -68,24 +69,18 @@ def run_episode(
 
     Fills ``trajectory`` if given; ``options`` replays a given drop (see the env's reset options).
     """
-    obs, info = env.reset(seed=seed, options=options)
     base = env.unwrapped
-    times: list[float] = []
-    episode_start = True
-    while True:
-        start = time.perf_counter()
-        action, _ = policy.predict(obs, episode_start=np.array([episode_start]), deterministic=True)
-        times.append(time.perf_counter() - start)
-        episode_start = False
-        if trajectory is not None:
-            trajectory.add_state(base)
-            tau = np.clip(np.asarray(action, dtype=float).reshape(2), -1, 1) * base.params.tau_max
-            trajectory.tau.append(tau.tolist())
-        obs, _, terminated, truncated, info = env.step(action)
-        if terminated or truncated:
-            break
+    obs, _ = env.reset(seed=seed, options=options)
     if trajectory is not None:
-        trajectory.add_state(base)  # the landing state closes the last control interval
+        trajectory.add_state(base)
+    times: list[float] = []
+    for step in rollout(env, policy, obs=obs):
+        times.append(step.decision_time)
+        if trajectory is not None:  # the torque over [t, t + dt), then the state at t + dt
+            tau = np.clip(np.asarray(step.action, dtype=float).reshape(2), -1, 1) * base.params.tau_max
+            trajectory.tau.append(tau.tolist())
+            trajectory.add_state(base)
+    terminated, info = step.terminated, step.info
     landed = terminated and "orientation_error_deg" in info
     return EpisodeRecord(
         policy=name,

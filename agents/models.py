@@ -26,7 +26,7 @@ from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 
 from agents.sac import SACConfig
-from twinbody_gym.envs.twinbody_v0 import Obs
+from twinbody_gym.observation import Obs
 
 ALGO_CLASSES: dict[str, type[OffPolicyAlgorithm]] = {"sac": SAC, "tqc": TQC, "crossq": CrossQ}
 

@@ -18,9 +18,12 @@ import gymnasium as gym
 import numpy as np
 
 import twinbody_gym  # registers the env ids
+from agents.shipped import PRETRAINED_MODEL  # noqa: F401  (re-exported)
 from twinbody_gym import posture
 from twinbody_gym.dynamics import TwinBodyDynamics
-from twinbody_gym.envs.twinbody_v0 import Obs
+from twinbody_gym.ids import ENV_ID
+from twinbody_gym.observation import Obs
+from twinbody_gym.ocp.problem import CLEARANCE
 from twinbody_gym.seeds import DEMO_SOLVE_SEED, VALIDATION_SEED
 
 CONFIG_FILE = "config.json"
@@ -30,7 +33,6 @@ ALGOS = ("sac", "tqc", "crossq")
 #: the expert's).
 TRAINING_ENV_KWARGS = ("energy_weight", "orientation_weight", "velocity_weight", "control_frequency")
 #: The SAC policy shipped with the package (trained by ``python train.py``; see the README).
-PRETRAINED_MODEL = Path(__file__).parent / "pretrained" / "sac_TwinBody-v0.zip"
 
 
 @dataclass
@@ -42,7 +44,7 @@ class SACConfig:
     with the expert's.
     """
 
-    env_id: str = "TwinBody-v0"
+    env_id: str = ENV_ID
     # The landing dominates the return: at the env's default weights (1/rad, 0.1 s/rad) full torque
     # through a whole fall costs as much as 1 rad of error, and SAC learned to stay still.
     env_kwargs: dict[str, Any] = field(default_factory=lambda: {"orientation_weight": 10.0, "velocity_weight": 1.0})
@@ -234,12 +236,17 @@ class TrainingReward(gym.Wrapper):
             TwinBodyDynamics(base.params).clearance if clearance_weight and base.default_target.yaw_free else None
         )
 
+    @property
+    def potential(self) -> float:
+        """Φ of the current state (0 once landed)."""
+        return self._potential
+
     def _phi(self, obs: np.ndarray) -> float:
         R_L = obs[Obs.R_L].reshape(3, 3)
         phi = self.shaping_weight * float(self.env.unwrapped.target.orientation_error(R_L))
         if self._clearance is not None:
             heights = np.asarray(self._clearance(posture.matrix_to_quat(R_L), obs[Obs.theta_R], 0.0))
-            phi += self.clearance_weight * max(CLEARANCE_MARGIN - float(heights.min()), 0.0) / 0.01
+            phi += self.clearance_weight * max(CLEARANCE_MARGIN - float(heights.min()), 0.0) / CLEARANCE_SCALE
         return phi
 
     def reset(self, **kwargs):
@@ -260,9 +267,11 @@ class TrainingReward(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
-#: The clearance the shaping asks of the R-body (m): the expert's margin (its terminal set's 1 mm)
-#: and as much again.
-CLEARANCE_MARGIN = 0.002
+#: The clearance the shaping asks of the R-body (m): the expert's margin (its terminal set's) and
+#: as much again.
+CLEARANCE_MARGIN = 2 * CLEARANCE
+#: The shaping's unit of clearance shortfall (m): a centimetre.
+CLEARANCE_SCALE = 0.01
 
 
 def make_env(config: SACConfig, residual: bool = True) -> gym.Env:

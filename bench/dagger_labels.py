@@ -30,19 +30,20 @@ import numpy as np
 import twinbody_gym  # noqa: F401
 from agents.dagger import DAggerConfig, DAggerPolicy, training_seeds
 from twinbody_gym.expert import ExpertPolicy
+from twinbody_gym.ids import ENV_ID
+from twinbody_gym.rollout import rollout
 
 BANDS_DEG = (0.0, 5.0, 20.0, 180.0)
 
 
 def measure(model: Path, drops: int, steps: list[int], iteration_budget: int | None) -> list[dict]:
-    env = gym.make("TwinBody-v0")
+    env = gym.make(ENV_ID)
     learner = DAggerPolicy.load(model)
     expert = ExpertPolicy.for_env(env, iteration_budget=iteration_budget)
     rows = []
     for seed in training_seeds(DAggerConfig(drops=drops)):
-        obs, _ = env.reset(seed=seed)
-        k, done = 0, False
-        while not done:
+        for k, step in enumerate(rollout(env, learner, seed)):  # the learner flies; the expert labels
+            obs = step.obs
             label, _ = expert.predict(obs, episode_start=np.array([k == 0]))
             dx = expert.deviation[0]
             if k in steps and dx is not None:
@@ -62,8 +63,6 @@ def measure(model: Path, drops: int, steps: list[int], iteration_budget: int | N
                         "replan_seconds": seconds,
                     }
                 )
-            obs, _, terminated, truncated, _ = env.step(learner.predict(obs)[0])
-            done, k = terminated or truncated, k + 1
     return rows
 
 

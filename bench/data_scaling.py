@@ -26,14 +26,15 @@ import numpy as np
 import evaluate
 from agents.dagger import BEST_FILE, DAggerConfig, DAggerPolicy, DAggerRun
 from agents.evaluation import run_policy
+from twinbody_gym.ids import ENV_ID
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def expert_successes(report: Path | None, seeds: list[int]) -> dict[int, bool]:
     if report is None:
-        env = gym.make("TwinBody-v0")
-        records = run_policy(env, evaluate.make_policy("expert", env, {}, len(seeds)), seeds, "expert")
+        env = gym.make(ENV_ID)
+        records = run_policy(env, evaluate.load_policy("expert", env, drops=len(seeds)), seeds, "expert")
         return {r.seed: r.success for r in records}
     drops = json.loads(report.read_text())["drops"]
     found = {d["seed"]: d["success"] for d in drops if d["policy"] == "expert" and d["seed"] in set(seeds)}
@@ -61,7 +62,7 @@ def main() -> None:
     expert = expert_successes(None if args.run_expert else args.expert_report, seeds)
     previous = json.loads(args.json.read_text())["points"] if args.json and args.json.exists() else []
     points = {p["drops"]: p for p in previous}
-    env = gym.make("TwinBody-v0")
+    env = gym.make(ENV_ID)
     for size in args.sizes.split(","):
         drops = None if size == "all" else int(size)
         config = DAggerConfig(library=args.library, drops=drops, workers=args.workers)

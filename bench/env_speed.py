@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 import twinbody_gym  # noqa: F401  (registers the envs)
+from twinbody_gym.ids import ENV_ID
 
 
 def env_loop(env: gym.Env, actions: np.ndarray, seed: int) -> tuple[float, list[tuple[np.ndarray, np.ndarray, int]]]:
@@ -65,7 +66,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
 
-    env = gym.make("TwinBody-v0")
+    env = gym.make(ENV_ID)
     base = env.unwrapped
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, size=(args.steps, 2)).astype(np.float32)

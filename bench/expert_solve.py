@@ -38,10 +38,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root (agents/ is not installed)
 
 import twinbody_gym  # noqa: F401  (registers the envs)
-from twinbody_gym.envs.twinbody_v0 import Obs
 from twinbody_gym.expert import ExpertPolicy
-from twinbody_gym.optimal_control import TerminalSet
+from twinbody_gym.ids import ENV_ID
+from twinbody_gym.observation import Obs
+from twinbody_gym.ocp import TerminalSet
 from twinbody_gym.parallel import default_workers, map_chunks
+from twinbody_gym.rollout import episode
 
 ARMS = {
     "psi": {"terminal": TerminalSet.exact(), "library": None},
@@ -65,20 +67,13 @@ def _expert(arm: str, env: gym.Env) -> ExpertPolicy:
 
 def run(items: list[tuple[str, int]]) -> list[dict]:
     """Fly the drops ``(arm, seed)`` in this process."""
-    env = gym.make("TwinBody-v0")
+    env = gym.make(ENV_ID)
     records = []
     for arm, seed in items:
         expert = _expert(arm, env)
-        obs, _ = env.reset(seed=seed)
-        tilt = math.degrees(env.unwrapped.target.orientation_error(obs[Obs.R_L].reshape(3, 3)))
-        start = time.perf_counter()
-        action, _ = expert.predict(obs, episode_start=np.array([True]))
-        plan_time = time.perf_counter() - start
-        while True:
-            obs, _, terminated, truncated, info = env.step(action)
-            if terminated or truncated:
-                break
-            action, _ = expert.predict(obs, episode_start=np.array([False]))
+        steps = episode(env, expert, seed)
+        tilt = math.degrees(env.unwrapped.target.orientation_error(steps[0].obs[Obs.R_L].reshape(3, 3)))
+        plan_time, info = steps[0].decision_time, steps[-1].info
         sol = expert.plans[0].solution
         records.append(
             {

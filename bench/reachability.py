@@ -34,12 +34,12 @@ import twinbody_gym  # noqa: F401  (registers the envs)
 from agents.evaluation import run_episode
 from agents.sac import PRETRAINED_MODEL
 from twinbody_gym.cases import RANDOM_HEIGHT_RANGE, tilted_drop
-from twinbody_gym.optimal_control import JIT_MIN_SOLVES
-from twinbody_gym.parallel import default_workers, map_chunks, process_expert
+from twinbody_gym.expert import process_expert
+from twinbody_gym.ids import ENV_ID
+from twinbody_gym.ocp import JIT_MIN_SOLVES
+from twinbody_gym.parallel import BackendError, add_backend_arguments, backend_from_args
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.plotting import pyplot
-
-ENV_ID = "TwinBody-v0"
 
 
 def grid_drops(
@@ -93,10 +93,8 @@ def run_map(args: argparse.Namespace) -> dict[str, Any]:
         for drop in tqdm(drops, desc="     sac", unit="drop", disable=args.no_progress):
             drop["sac"] = _landing(run_episode(env, sac, seed=0, name="sac", options=_options(drop)))
     work = functools.partial(_expert_on, physics, len(drops) >= JIT_MIN_SOLVES)
-    workers = args.workers or default_workers(len(drops))
-    for drop, result in zip(
-        drops, map_chunks(work, drops, workers, chunk=4, desc="  expert", progress=not args.no_progress)
-    ):
+    backend = backend_from_args(args, items=len(drops))
+    for drop, result in zip(drops, backend.map(work, drops, chunk=4, desc="  expert", progress=not args.no_progress)):
         drop["expert"] = result
     return {
         "env": ENV_ID,
@@ -189,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--model", type=Path, default=PRETRAINED_MODEL, help="SAC model (default: the shipped one)")
     parser.add_argument("--no-sac", action="store_true", help="the expert only")
     parser.add_argument("--tau-max", type=float, default=None, help="override the env's tau_max (N·m)")
-    parser.add_argument("--workers", type=int, default=None, help="expert processes (default: one per core)")
+    add_backend_arguments(parser)
     parser.add_argument("--json", type=Path, default=None, help="write every drop's landing here")
     parser.add_argument("--plot", type=Path, default=None, help="PNG of the map")
     parser.add_argument("--replot", type=Path, default=None, metavar="JSON", help="plot a saved map, run nothing")
@@ -205,7 +203,11 @@ def main(argv: list[str] | None = None) -> int:
     if any(errors):
         print(f"reachability.py: error: {next(e for e in errors if e)}", file=sys.stderr)
         return 2
-    data = json.loads(args.replot.read_text()) if args.replot else run_map(args)
+    try:
+        data = json.loads(args.replot.read_text()) if args.replot else run_map(args)
+    except BackendError as err:
+        print(f"reachability.py: error: {err}", file=sys.stderr)
+        return 2
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(data, indent=1) + "\n")

@@ -1,7 +1,7 @@
 """The ablation that decides train.py's default: arms of SACConfig changes, seeds, same drops.
 
 Every run is ``python train.py`` in a process of its own (one core each, ``--workers`` at a
-time) with the arm's changes to the screen's base (``BASE``), evaluated every ``--eval-freq`` steps
+time; ``--backend ray --address ...`` spreads them over a cluster whose nodes hold this checkout) with the arm's changes to the screen's base (``BASE``), evaluated every ``--eval-freq`` steps
 on the same drops (``SACConfig.eval_seed`` and up). A finished run (``final_eval.json``) is
 skipped, an interrupted one resumed (``train.py --resume``), so the bench can be stopped and
 started again. After each run the arm's results are written to ``<--json-dir>/<arm>.json``
@@ -17,12 +17,12 @@ among the arms in this call; the score is the success over each seed's last two 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import shutil
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from agents.sac import SACConfig  # noqa: E402
+from twinbody_gym.parallel import BackendError, add_backend_arguments, backend_from_args  # noqa: E402
 
 #: The screen's base: SACConfig() as it was before this ablation chose its default (plain critics,
 #: one update per step); every arm is a change to it.
@@ -78,6 +79,11 @@ def run_one(arm: str, seed: int, args: argparse.Namespace) -> Path:
             [sys.executable, str(ROOT / "train.py"), *argv, "--no-progress"], stdout=out, stderr=out, check=True
         )
     return run
+
+
+def run_jobs(args: argparse.Namespace, jobs: list[tuple[str, int]]) -> list[Path]:
+    """Runs ``(arm, seed)`` one after another, in a worker of the backend."""
+    return [run_one(arm, seed, args) for arm, seed in jobs]
 
 
 def reuse_demonstrations(config: SACConfig, run: Path, root: Path) -> None:
@@ -157,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--timesteps", type=int, default=40_000)
     parser.add_argument("--eval-freq", type=int, default=5_000)
     parser.add_argument("--eval-episodes", type=int, default=100)
-    parser.add_argument("--workers", type=int, default=2, help="runs at a time (one core each)")
+    add_backend_arguments(parser, workers=2)  # a run at a time per worker, one core each
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "ablation")
     parser.add_argument("--json-dir", type=Path, default=ROOT / "bench" / "results" / "ablation")
     parser.add_argument("--plot", type=Path, default=None, help="draw the JSON files of --json-dir here and exit")
@@ -188,15 +194,16 @@ def main(argv: list[str] | None = None) -> int:
     jobs = [(arm, seed) for arm in arms for seed in seeds]
     started = time.time()
 
-    def work(job: tuple[str, int]) -> None:
-        arm, seed = job
-        run_one(arm, seed, args)
-        result = arm_results(arm, args)
-        (args.json_dir / f"{arm}_t{args.timesteps}.json").write_text(json.dumps(result, indent=2) + "\n")
-        print(f"[{(time.time() - started) / 60:5.1f} min] {arm} seed {seed} done", flush=True)
-
-    with ThreadPoolExecutor(args.workers) as pool:
-        list(pool.map(work, jobs))
+    try:
+        backend = backend_from_args(args, items=len(jobs))
+        with backend:
+            for done, _ in backend.iter_chunks(functools.partial(run_jobs, args), jobs, chunk=1):
+                for arm, seed in done:
+                    result = arm_results(arm, args)
+                    (args.json_dir / f"{arm}_t{args.timesteps}.json").write_text(json.dumps(result, indent=2) + "\n")
+                    print(f"[{(time.time() - started) / 60:5.1f} min] {arm} seed {seed} done", flush=True)
+    except BackendError as err:
+        parser.error(str(err))
 
     finals = {}
     for arm in arms:

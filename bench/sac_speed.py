@@ -38,6 +38,7 @@ from agents.demonstrations import collect
 from agents.models import make_model
 from agents.replay import DemoReplayBuffer
 from agents.sac import FixedDrops, SACConfig, eval_seeds, make_training_env
+from twinbody_gym.rollout import episode
 
 
 def setups() -> dict[str, SACConfig]:
@@ -92,18 +93,13 @@ def measure(config: SACConfig, demos: dict, steps: int, warmup: int, repeats: in
     parts = {
         "predict": time_calls(lambda: model.predict(obs, deterministic=False), repeats),
         "env_step": time_calls(env_step, repeats),
-        "sample": time_calls(lambda: model.replay_buffer.sample(config.batch_size, model._vec_normalize_env), repeats),
+        "sample": time_calls(lambda: model.replay_buffer.sample(config.batch_size, model.get_vec_normalize_env()), repeats),
         "train": time_calls(lambda: model.train(1, config.batch_size), repeats),
     }
     drops = FixedDrops(make_training_env(config), eval_seeds(config)[:eval_episodes])
     start = time.perf_counter()
     for _ in range(eval_episodes):
-        o, _ = drops.reset()
-        done = False
-        while not done:
-            action, _ = model.predict(o, deterministic=True)
-            o, _, terminated, truncated, _ = drops.step(action)
-            done = terminated or truncated
+        episode(drops, model)
     evaluation = time.perf_counter() - start
     return {
         "learn_steps_per_s": learn_rate,

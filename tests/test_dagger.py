@@ -15,9 +15,9 @@ from agents import dagger
 from agents.bc import PRETRAINED_BC, BCPolicy
 from agents.dagger import DAggerConfig, DAggerError, DAggerPolicy, DAggerRun, features
 from twinbody_gym import posture
-from twinbody_gym.envs.twinbody_v0 import Obs
 from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.library import DEFAULT_LIBRARY, PlanLibrary
+from twinbody_gym.observation import Obs
 
 TINY = {"drops": 12, "epochs": 2, "eval_episodes": 4, "hidden": [32, 32], "workers": 1}
 
@@ -115,7 +115,7 @@ def test_policy_files_of_another_kind_are_refused(tiny_run: DAggerRun) -> None:
 
 def test_a_library_drop_that_is_not_stored_is_refused_not_solved() -> None:
     with pytest.raises(DAggerError, match="drop 0 is not stored"):
-        dagger._fly("TwinBody-v0", str(DEFAULT_LIBRARY), None, 1.0, (0, 0), [0])
+        dagger.fly("TwinBody-v0", str(DEFAULT_LIBRARY), None, 1.0, (0, 0), [0])
 
 
 @pytest.mark.parametrize(

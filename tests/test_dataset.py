@@ -53,8 +53,7 @@ print(json.dumps({{"seed": seed, "err": max(err), "term": bool(term), "steps": l
     assert out.returncode == 0, out.stderr[-2000:]
     r = json.loads(out.stdout.strip().splitlines()[-1])
     library = PlanLibrary.load(DEFAULT_LIBRARY)
-    solved = library.rows["seed"][library.rows["status"] <= 1]
-    assert r["seed"] == solved.min() >= LIBRARY_SEED_BASE and r["episodes"] == 3  # the first solved library drop
+    assert r["seed"] == library.solved_seeds()[0] >= LIBRARY_SEED_BASE and r["episodes"] == 3  # the first solved library drop
     assert r["err"] < 1e-9 and r["term"] and r["success"] == r["stored"]
     assert r["author"] and "optimal control" in r["algo"] and r["permalink"].startswith("https://")
     assert r["params"] == gym.make("TwinBody-v0").unwrapped.params.tau_max

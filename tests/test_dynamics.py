@@ -11,7 +11,7 @@ import pytest
 from twinbody_gym import posture
 from twinbody_gym.dynamics import TwinBodyDynamics
 from twinbody_gym.envs import TwinBodyEnv
-from twinbody_gym.envs.twinbody_v0 import Obs
+from twinbody_gym.observation import Obs
 from twinbody_gym.params import TwinBodyParams
 
 

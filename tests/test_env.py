@@ -14,7 +14,7 @@ import pytest
 import twinbody_gym
 from twinbody_gym.cases import TABLE_I, resolve_target, tilted_drop
 from twinbody_gym.envs import TwinBodyEnv
-from twinbody_gym.envs.twinbody_v0 import Obs
+from twinbody_gym.observation import Obs
 from twinbody_gym.success import MAX_ORIENTATION_ERROR_DEG, MAX_RATE, landing_success
 
 

@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 
 import evaluate
-import twinbody_gym.library as lib
+import twinbody_gym.library.build as lib
 from agents.sac import SACConfig
 from twinbody_gym import posture
 from twinbody_gym.cases import Drop, random_drop
 from twinbody_gym.dynamics import TwinBodyDynamics
 from twinbody_gym.expert import ExpertPolicy
-from twinbody_gym.library import DEFAULT_LIBRARY, LIBRARY_SEED_BASE, LibraryError, PlanLibrary, gravity_in_L
-from twinbody_gym.optimal_control import LandingOCP, Solution, TerminalSet
+from twinbody_gym.library import DEFAULT_LIBRARY, LIBRARY_SEED_BASE, LibraryError, PlanLibrary, PlanRecord, gravity_in_L
+from twinbody_gym.ocp import LandingOCP, Solution, TerminalSet
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.targets import face_target
 
@@ -108,7 +108,7 @@ def _small_library(k: int = 5) -> PlanLibrary:
     params = TwinBodyParams()
     library = PlanLibrary.empty(PlanLibrary.header_for(LandingOCP(params), "TwinBody-v0", "back"))
     drops = [random_drop(rng, params) for _ in range(k)]
-    library.add([lib.entry(LIBRARY_SEED_BASE + i, d, _fake_solution(d, 5 + i)) for i, d in enumerate(drops)])
+    library.add([PlanRecord.from_solution(LIBRARY_SEED_BASE + i, d, _fake_solution(d, 5 + i)) for i, d in enumerate(drops)])
     return library
 
 
@@ -192,24 +192,24 @@ def _fake_solve(calls: list[int], fail_at: int | None, env_id, out, batch_start,
         calls.append(seed)
         env.reset(seed=seed)
         drop = env.unwrapped.drop
-        rows.append(lib.entry(seed, drop, _fake_solution(drop)))
+        rows.append(PlanRecord.from_solution(seed, drop, _fake_solution(drop)))
     return rows
 
 
 def test_an_interrupted_build_resumes_and_loses_no_drop(tmp_path, monkeypatch) -> None:
     out = tmp_path / "plans.npz"
     calls: list[int] = []
-    monkeypatch.setattr(lib, "_solve_seeds", lambda *a: _fake_solve(calls, LIBRARY_SEED_BASE + 5, *a))
+    monkeypatch.setattr(lib, "solve_seeds", lambda *a: _fake_solve(calls, LIBRARY_SEED_BASE + 5, *a))
     with pytest.raises(KeyboardInterrupt):
         lib.build(out, drops=8, workers=1, batch=4, jit=False, progress=False)
     assert calls == [LIBRARY_SEED_BASE + i for i in range(5)]
     # What was solved is on disk: batch 0 in the library file, drop 4 in the journal.
-    assert len(PlanLibrary.load(out)) == 4 and lib._journal_path(out).exists()
-    monkeypatch.setattr(lib, "_solve_seeds", lambda *a: _fake_solve(calls, None, *a))
+    assert len(PlanLibrary.load(out)) == 4 and lib.journal_path(out).exists()
+    monkeypatch.setattr(lib, "solve_seeds", lambda *a: _fake_solve(calls, None, *a))
     library = lib.build(out, drops=8, workers=1, batch=4, jit=False, progress=False)
     assert calls[5:] == [LIBRARY_SEED_BASE + i for i in range(5, 8)]  # nothing solved twice
     assert sorted(library.rows["seed"]) == [LIBRARY_SEED_BASE + i for i in range(8)]
-    assert not lib._journal_path(out).exists() and len(PlanLibrary.load(out)) == 8
+    assert not lib.journal_path(out).exists() and len(PlanLibrary.load(out)) == 8
 
 
 def test_the_build_refuses_a_library_of_other_parameters(tmp_path) -> None:
@@ -300,11 +300,11 @@ def test_a_drop_the_library_holds_is_served_from_it_without_a_solve() -> None:
     env = gym.make("TwinBody-v0")
     expert = ExpertPolicy.for_env(env)
     library, ocp = expert.ocp.library, expert.ocp
-    i = int(library._usable[0])
+    i = int(np.flatnonzero(library.rows["seed"] == library.solved_seeds()[0])[0])
     env.reset(seed=int(library.rows["seed"][i]))
     drop = env.unwrapped.drop
     plan = ocp.solve(drop)
-    assert plan.message.startswith("stored in the plan library") and plan.attempts == [] and plan.iterations == 0
+    assert plan.message.startswith("stored in the plan library") and plan.attempts == () and plan.iterations == 0
     np.testing.assert_array_equal(plan.tau, library.rows["tau"][i, : len(plan.tau)])
     assert plan.feasible and plan.meets_criterion and plan.drop == drop
     # Another drop (1 mm higher), or the same drop under other OCP settings: not served, solved.
@@ -316,3 +316,27 @@ def test_a_drop_the_library_holds_is_served_from_it_without_a_solve() -> None:
     )  # fmt: skip
     solved = relaxed.solve(drop)
     assert solved.attempts and solved.attempts[0][:2] == ("library", "hard") and solved.feasible
+
+
+# ---------------------------------------------------------------------- format versions
+def test_a_version_1_file_reads_with_status_and_stage_by_name_and_saves_as_version_2(tmp_path) -> None:
+    """The shipped library is a version 1 file (indices into the 0.6.0 tuples): it reads with the
+    names, and written again it is version 2 with the same rows, whatever the solver's stage order."""
+    with np.load(DEFAULT_LIBRARY) as data:
+        assert json.loads(str(data["header"]))["format_version"] == 1
+        raw_status, raw_stage = data["status"][:50], data["stage"][:50]
+    library = PlanLibrary.load(DEFAULT_LIBRARY)
+    v1_statuses = ("optimal", "feasible", "infeasible", "failed")
+    v1_stages = ("warm_start", "library", "soft", "continuation", "loops", "relaxed")
+    assert list(library.rows["status"][:50]) == [v1_statuses[i] for i in raw_status]
+    assert list(library.rows["stage"][:50]) == [v1_stages[i] if i >= 0 else "" for i in raw_stage]
+    small = PlanLibrary(library.header, {k: v[:50] for k, v in library.rows.items()})
+    path = tmp_path / "v2.npz"
+    small.save(path)
+    with np.load(path) as data:
+        assert json.loads(str(data["header"]))["format_version"] == 2
+        assert list(data["stage"]) == list(small.rows["stage"])  # names on disk, not indices
+    again = PlanLibrary.load(path)
+    for name in ("seed", "status", "stage", "tau", "height"):
+        np.testing.assert_array_equal(again.rows[name], small.rows[name])
+    assert again.summary()["solved_by_stage"] == small.summary()["solved_by_stage"]

@@ -11,10 +11,10 @@ import pytest
 from twinbody_gym import posture
 from twinbody_gym.cases import TABLE_I, Drop, case_drop
 from twinbody_gym.dynamics import TwinBodyDynamics
-from twinbody_gym.envs.twinbody_v0 import Obs
 from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.library import DEFAULT_LIBRARY, PlanLibrary
-from twinbody_gym.optimal_control import STAGES, LandingOCP, Solution, TerminalSet, Weights, fall_horizon, plot_solution
+from twinbody_gym.observation import Obs
+from twinbody_gym.ocp import STAGES, LandingOCP, Solution, TerminalSet, Weights, fall_horizon, plot_solution
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.targets import face_target
 
@@ -185,11 +185,11 @@ def test_each_stage_of_the_cascade_solves_on_its_own(stage, criterion_solution):
     drop = _bench_drop(3)
     library = None
     if stage == "library":  # a library that knows a neighbour: the drop's mirror image
-        from twinbody_gym.library import LIBRARY_SEED_BASE, PlanLibrary, entry
+        from twinbody_gym.library import LIBRARY_SEED_BASE, PlanLibrary, PlanRecord
 
         ocp = LandingOCP()
         library = PlanLibrary.empty(PlanLibrary.header_for(ocp, "TwinBody-v0", "back"))
-        library.add([entry(LIBRARY_SEED_BASE, drop, criterion_solution)])
+        library.add([PlanRecord.from_solution(LIBRARY_SEED_BASE, drop, criterion_solution)])
         mirror = posture.matrix_to_euler123(
             np.diag([-1.0, 1, 1]) @ posture.euler123_to_matrix(drop.posture[:3]) @ np.diag([-1.0, 1, 1])
         )
@@ -285,7 +285,7 @@ def test_a_replan_in_flight_starts_now_from_the_rest_of_the_plan_and_lands() -> 
     the current plan; the expert's own plan stays; flown from there, the new plan lands."""
     env = gym.make("TwinBody-v0")
     library = PlanLibrary.load(DEFAULT_LIBRARY)
-    seed = int(library.rows["seed"][np.flatnonzero(library.rows["status"] == 0)[0]])  # a solved drop
+    seed = int(library.rows["seed"][np.flatnonzero(library.rows["status"] == "optimal")[0]])  # a solved drop
     obs, _ = env.reset(seed=seed)
     expert = ExpertPolicy.for_env(env)
     for k in range(10):
@@ -302,3 +302,35 @@ def test_a_replan_in_flight_starts_now_from_the_rest_of_the_plan_and_lands() -> 
     while not terminated:
         obs, _, terminated, _, info = env.step(expert.predict(obs)[0])
     assert info["orientation_error_deg"] < 10.0
+
+
+def test_the_old_import_path_and_commands_still_work() -> None:
+    """0.7.0 made the solver a package; users' imports and commands of 0.6.0 keep working."""
+    import subprocess
+    import sys
+
+    import twinbody_gym.ocp as ocp
+    from twinbody_gym import optimal_control
+
+    for name in ("LandingOCP", "Solution", "TerminalSet", "Weights", "STAGES", "JIT_MIN_SOLVES", "plot_solution"):
+        assert getattr(optimal_control, name) is getattr(ocp, name)
+    for module in ("twinbody_gym.optimal_control", "twinbody_gym.ocp"):
+        out = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0 and "--case" in out.stdout, out.stderr
+    out = subprocess.run(
+        [sys.executable, "-m", "twinbody_gym.library", "info"], capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0 and '"drops": 3000' in out.stdout, out.stderr
+
+
+def test_a_solution_is_immutable_and_its_status_one_of_four() -> None:
+    import dataclasses
+
+    from twinbody_gym.ocp import STATUSES
+
+    sol = LandingOCP(stages=("soft",)).solve(case_drop(1))
+    assert sol.status in STATUSES and isinstance(sol.attempts, tuple)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sol.status = "optimal"
+    with pytest.raises(ValueError, match="status must be one of"):
+        dataclasses.replace(sol, status="converged")

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import functools
+import os
 
 import pytest
 
-from twinbody_gym.parallel import default_workers, map_chunks
+from twinbody_gym.parallel import BackendError, ProcessBackend, default_workers, map_chunks
 
 
 def _scaled(factor: int, items: list[int]) -> list[int]:
@@ -31,3 +32,17 @@ def test_map_chunks_raises_the_workers_error() -> None:
 def test_default_workers_never_exceeds_the_items() -> None:
     assert default_workers(1) == 1
     assert 1 <= default_workers(100) <= 8
+
+
+def _dies_on(bad: int, items: list[int]) -> list[int]:
+    if bad in items:
+        os._exit(1)  # as a worker killed by the system would
+    return items
+
+
+def test_a_dead_worker_is_a_clear_error_after_what_came_back() -> None:
+    got = []
+    with pytest.raises(BackendError, match="a worker process died"):
+        for part, _ in ProcessBackend(2).iter_chunks(functools.partial(_dies_on, 6), list(range(10)), chunk=2):
+            got += part
+    assert got == list(range(len(got))) and len(got) < 6  # in order, and nothing past the dead chunk

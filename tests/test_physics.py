@@ -12,6 +12,7 @@ from helpers import body_momenta, com_position
 from twinbody_gym import posture
 from twinbody_gym.cases import TABLE_I
 from twinbody_gym.envs import TwinBodyEnv
+from twinbody_gym.envs.ground import Ground
 from twinbody_gym.model import ACTUATOR_NAMES, BODY_NAMES, HINGE_NAMES, build_model
 from twinbody_gym.params import TwinBodyParams
 
@@ -101,11 +102,11 @@ def test_landing_time_of_a_zero_torque_drop():
     env.reset(options={"posture": q, "height": 1.2})
     mujoco.mj_forward(env.model, env.data)
     # Released at rest with no torque nothing turns: the lowest vertex falls with the CoM.
-    drop_to_ground = float(env._lowest_point()[0])
+    drop_to_ground = float(Ground(env.model, env.data, env.params, 0.0).lowest_point()[0])
     expected = math.sqrt(2 * drop_to_ground / G)
     info = fall(env, np.zeros((1, 2)))
     assert info["landing_time"] == pytest.approx(expected, abs=1e-6)
-    assert env._lowest_point()[0] == pytest.approx(0.0, abs=1e-6)
+    assert Ground(env.model, env.data, env.params, 0.0).lowest_point()[0] == pytest.approx(0.0, abs=1e-6)
     # MuJoCo's own collision detection agrees: one contact with the floor at landing, none just before.
     assert env.data.ncon >= 1
     assert {env.model.geom(int(env.data.contact[0].geom[k])).name for k in range(2)} & {"floor"}

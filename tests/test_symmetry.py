@@ -7,7 +7,7 @@ import numpy as np
 
 from twinbody_gym import posture
 from twinbody_gym.cases import random_drop
-from twinbody_gym.envs.twinbody_v0 import Obs
+from twinbody_gym.observation import Obs
 from twinbody_gym.symmetry import M, mirror_action, mirror_observation, mirror_posture
 
 

@@ -25,7 +25,7 @@ from agents import demonstrations
 from agents.evaluation import wilson_interval
 from agents.replay import DemoReplayBuffer, add_to_buffer
 from agents.sac import PRETRAINED_MODEL, FixedDrops, SACConfig, TrainingReward
-from twinbody_gym.envs.twinbody_v0 import Obs
+from twinbody_gym.observation import Obs
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--eval-freq", "150", "--eval-episodes", "2", "--demo-drops", "0", "--no-progress"]
@@ -409,17 +409,17 @@ def test_the_best_model_is_chosen_by_success_and_survives_a_resume(short_run: Pa
 def test_demonstrations_are_the_library_plans_flown_without_a_solve(tmp_path: Path, monkeypatch) -> None:
     """The default source: the solved drops among the library's first demo_drops, each flown from
     its stored plan (no NLP is set up), landing as the library says."""
-    from twinbody_gym.library import DEFAULT_LIBRARY, STATUSES, PlanLibrary
-    from twinbody_gym.optimal_control import LandingOCP
+    from twinbody_gym.library import DEFAULT_LIBRARY, PlanLibrary
+    from twinbody_gym.ocp import LandingOCP
 
     def no_solve(*args, **kwargs):
         raise AssertionError("a library drop was solved again")
 
-    monkeypatch.setattr(LandingOCP, "_attempt", no_solve)
+    monkeypatch.setattr(LandingOCP, "attempt", no_solve)
     config = SACConfig(demo_drops=8)
     rows = PlanLibrary.load(DEFAULT_LIBRARY).rows
     first = np.argsort(rows["seed"])[:8]
-    solved = [int(rows["seed"][i]) for i in first if STATUSES[rows["status"][i]] in ("optimal", "feasible")]
+    solved = [int(rows["seed"][i]) for i in first if rows["status"][i] in ("optimal", "feasible")]
     seeds = demonstrations.library_seeds(config)
     assert seeds == solved and 3 <= len(seeds) < 8  # the shipped library's first 8 hold unsolved drops too
     demos = demonstrations.collect(config, progress=False, workers=1)
@@ -464,11 +464,11 @@ def test_clearance_shaping_is_potential_based() -> None:
     for seed in range(40):
         shaped.reset(seed=seed)
         plain.reset(seed=seed)
-        if shaped._potential > plain._potential:  # the R-body starts below the L-body's lowest point
+        if shaped.potential > plain.potential:  # the R-body starts below the L-body's lowest point
             break
     else:
         pytest.fail("no drop among 40 starts with the R-body below the L-body")
-    clearance_phi0 = shaped._potential - plain._potential
+    clearance_phi0 = shaped.potential - plain.potential
     discounted, terminated, t = 0.0, False, 0
     while not terminated:
         _, r_shaped, terminated, _, _ = shaped.step(np.zeros(2))

@@ -8,17 +8,16 @@ Importing the package registers the Gymnasium environments:
 
 from gymnasium.envs.registration import register
 
+from twinbody_gym.ids import CASE_ENV_IDS, ENV_ID, ENV_IDS
 from twinbody_gym.params import TwinBodyParams
 
-__version__ = "0.6.0"
+__version__ = "0.7.0"
 
-#: Registered environment ids.
-ENV_IDS = ("TwinBody-v0", "TwinBody-Case1-v0", "TwinBody-Case2-v0")
 _ENTRY_POINT = "twinbody_gym.envs.twinbody_v0:TwinBodyEnv"
 # No TimeLimit at registration: the env truncates by itself after `max_flight_time` seconds (3 s),
 # so the limit holds in time whatever the control frequency.
-register(id="TwinBody-v0", entry_point=_ENTRY_POINT)
-register(id="TwinBody-Case1-v0", entry_point=_ENTRY_POINT, kwargs={"case": 1})
-register(id="TwinBody-Case2-v0", entry_point=_ENTRY_POINT, kwargs={"case": 2})
+register(id=ENV_ID, entry_point=_ENTRY_POINT)
+for _case, _id in CASE_ENV_IDS.items():
+    register(id=_id, entry_point=_ENTRY_POINT, kwargs={"case": _case})
 
-__all__ = ["ENV_IDS", "TwinBodyParams", "__version__"]
+__all__ = ["CASE_ENV_IDS", "ENV_ID", "ENV_IDS", "TwinBodyParams", "__version__"]

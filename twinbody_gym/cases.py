@@ -6,7 +6,9 @@ in the paper's coordinates ``q = [θL1, θL2, θL3, θR1, θR2]`` (Eq. 11), and 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -150,3 +152,29 @@ def tilted_drop(
         R_L = posture.rotation_from_vector(tilt * axis / np.linalg.norm(axis)) @ target.R
     theta_R = [rng.uniform(*params.theta_R1_range), rng.uniform(*params.theta_R2_range)]
     return Drop(height=float(height), posture=np.r_[posture.matrix_to_euler123(R_L), theta_R], target=target)
+
+
+def _vector_option(options: dict[str, Any], key: str, default: Array) -> Array:
+    if key not in options:
+        return np.array(default, dtype=float)
+    try:
+        value = np.asarray(options[key], dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{key} must be 5 numbers, got {options[key]!r}") from None
+    if value.shape != (5,) or not np.all(np.isfinite(value)):
+        raise ValueError(f"{key} must be 5 finite numbers [θL1, θL2, θL3, θR1, θR2], got {options[key]!r}")
+    return value
+
+
+def drop_with_options(base: Drop, options: dict[str, Any], target: Target, params: TwinBodyParams) -> Drop:
+    """``base`` with what an env's ``reset(options=...)`` sets (``posture``, ``velocity``: 5 paper
+    angles or rates; ``height``, m), checked: a clear ``ValueError`` names a bad value."""
+    q = _vector_option(options, "posture", base.posture)
+    qd = _vector_option(options, "velocity", base.velocity)
+    for i, (name, (lo, hi)) in enumerate((("θR1", params.theta_R1_range), ("θR2", params.theta_R2_range))):
+        if not lo <= q[3 + i] <= hi:
+            raise ValueError(f"posture {name} = {float(q[3 + i])!r} rad is outside its range [{lo:.4g}, {hi:.4g}] rad")
+    h = options.get("height", base.height)
+    if not (isinstance(h, (int, float, np.floating)) and math.isfinite(h) and h > 0):
+        raise ValueError(f"height must be a finite number > 0 (m), got {h!r}")
+    return Drop(height=float(h), posture=q, velocity=qd, target=target)

@@ -30,8 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from twinbody_gym import posture
-from twinbody_gym.model import half_sizes, plate_vertices
-from twinbody_gym.params import TwinBodyParams
+from twinbody_gym.params import TwinBodyParams, half_sizes, plate_vertices
 from twinbody_gym.posture import Array
 
 NX = 11  # state size

@@ -1,7 +1,7 @@
 """The optimal-control expert as a policy: plan with the TPBVP, track with time-varying LQR.
 
 At the first observation of a drop the expert reads the drop off the observation (release height,
-L-body orientation, hinge angles, target), solves :class:`~twinbody_gym.optimal_control.LandingOCP`
+L-body orientation, hinge angles, target), solves :class:`~twinbody_gym.ocp.LandingOCP`
 (warm-started from the plan library, :mod:`twinbody_gym.library`, where it applies) and linearises
 the analytic model along the optimal trajectory at the environment's control rate. Each step it
 applies ``u = u_ref(t) - K(t) δx``: the optimal torque plus a time-varying LQR correction of the
@@ -16,18 +16,20 @@ L-body. It uses only the observation.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from twinbody_gym import posture
 from twinbody_gym.cases import REST_TOLERANCE, Drop
 from twinbody_gym.dynamics import TwinBodyDynamics
-from twinbody_gym.envs.twinbody_v0 import Obs
 from twinbody_gym.library import PlanLibrary
-from twinbody_gym.optimal_control import LandingOCP, Solution, TerminalSet, Weights
+from twinbody_gym.observation import Obs
+from twinbody_gym.ocp import LandingOCP, Solution, TerminalSet, Weights
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.posture import Array
 from twinbody_gym.targets import FACE_NORMALS, Target, face_target
@@ -221,7 +223,7 @@ class ExpertPolicy:
             solution = self.ocp.solve(drop)
         else:
             solution = self.ocp.solve_state(x0, height, target, warm_start)
-        solution.t = solution.t + t
+        solution = dataclasses.replace(solution, t=solution.t + t)  # the plan's clock: time since release
         # The optimal torques at the env's rate (each shooting interval spans whole control periods).
         h = self.control_period
         steps = np.maximum(1, np.round(np.diff(solution.t) / h).astype(int))
@@ -248,3 +250,17 @@ class ExpertPolicy:
             P = Q + Ak.T @ P @ (Ak - Bk @ K)
             P = 0.5 * (P + P.T)
         return gains
+
+
+_EXPERTS: dict[tuple, ExpertPolicy] = {}
+
+
+def process_expert(env: Any, jit: bool, library: str = "default") -> ExpertPolicy:
+    """This process's expert for ``env``'s physics and control period, with the plan ``library``
+    (a path, or the default library where it fits): built once per worker process and reused, so
+    its compiled NLPs are too."""
+    base = env.unwrapped
+    key = (base.params, base.dt, jit, library)
+    if key not in _EXPERTS:
+        _EXPERTS[key] = ExpertPolicy.for_env(env, jit=jit, library=library)
+    return _EXPERTS[key]

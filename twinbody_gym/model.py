@@ -17,9 +17,8 @@ The only other force is gravity; a ground plane catches the device at z = 0.
 from __future__ import annotations
 
 import mujoco
-import numpy as np
 
-from twinbody_gym.params import TwinBodyParams
+from twinbody_gym.params import VERTEX_SIGNS, TwinBodyParams, half_sizes, plate_vertices  # noqa: F401  (re-exported)
 
 #: Names that are part of the public contract of the model.
 BODY_NAMES = ("L", "R")
@@ -29,19 +28,6 @@ FLOOR_NAME = "floor"
 
 
 #: Sign pattern of each of a plate's 8 vertices, (±1, ±1, ±1) along (X, Y, Z).
-VERTEX_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
-
-
-def half_sizes(params: TwinBodyParams) -> np.ndarray:
-    """Half width, half length, half thickness of a plate (m)."""
-    return np.array([params.width, params.length, params.thickness]) / 2
-
-
-def plate_vertices(params: TwinBodyParams) -> np.ndarray:
-    """The 8 vertices of a plate about its centre, in its own frame (m), shape (8, 3)."""
-    return VERTEX_SIGNS * half_sizes(params)
-
-
 def _fmt(*values: float) -> str:
     return " ".join(f"{v:.12g}" for v in values)
 

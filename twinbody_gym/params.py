@@ -26,6 +26,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields
 
+import numpy as np
+
 #: Standard gravity (m/s²).
 STANDARD_GRAVITY = 9.81
 
@@ -123,3 +125,18 @@ class TwinBodyParams:
     def to_dict(self) -> dict[str, object]:
         """Plain dict of the public fields (for saving configurations)."""
         return asdict(self)
+
+
+# The plates' geometry, read by the MuJoCo model, the analytic model and the env.
+#: Corner signs of a plate's 8 vertices.
+VERTEX_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+
+
+def half_sizes(params: TwinBodyParams) -> np.ndarray:
+    """Half width, half length, half thickness of a plate (m)."""
+    return np.array([params.width, params.length, params.thickness]) / 2
+
+
+def plate_vertices(params: TwinBodyParams) -> np.ndarray:
+    """The 8 vertices of a plate about its centre, in its own frame (m), shape (8, 3)."""
+    return VERTEX_SIGNS * half_sizes(params)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from twinbody_gym.envs.twinbody_v0 import Obs
+from twinbody_gym.observation import Obs
 from twinbody_gym.posture import Array
 
 #: The reflection ``x_L → -x_L``.

@@ -14,11 +14,13 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from twinbody_gym import posture
-from twinbody_gym.cases import RANDOM_HEIGHT_RANGE, Drop, case_drop, random_drop, resolve_target
-from twinbody_gym.model import ACTUATOR_NAMES, BODY_NAMES, VERTEX_SIGNS, build_model, half_sizes, plate_vertices
+from twinbody_gym.cases import RANDOM_HEIGHT_RANGE, Drop, case_drop, drop_with_options, random_drop, resolve_target
+from twinbody_gym.envs.ground import Ground
+from twinbody_gym.model import ACTUATOR_NAMES, BODY_NAMES, build_model
+from twinbody_gym.observation import Obs
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.success import first_contact_on_face, landing_success
-from twinbody_gym.targets import FACE_NORMALS, Target
+from twinbody_gym.targets import Target
 
 DEFAULT_CAMERA_CONFIG = {"distance": 0.6, "elevation": -20.0, "azimuth": 135.0, "trackbodyid": 1, "lookat": np.zeros(3)}
 
@@ -26,31 +28,6 @@ _OPTION_KEYS = frozenset({"posture", "velocity", "height", "target"})
 #: Episodes are truncated after this much flight (s), whatever the control rate: a 44 m drop, so
 #: landing always comes first for the default heights.
 MAX_FLIGHT_TIME = 3.0
-
-
-class Obs:
-    """Where each quantity sits in the observation vector (the table of :class:`TwinBodyEnv`)."""
-
-    R_L = slice(0, 9)  # L-body orientation, world from body, row-major
-    omega_L = slice(9, 12)  # L-body angular velocity, L frame (rad/s)
-    omega_R = slice(12, 15)  # R-body angular velocity, R frame (rad/s)
-    theta_R = slice(15, 17)  # hinge angles (rad)
-    theta_R_dot = slice(17, 19)  # hinge rates (rad/s)
-    com_height = 19  # m
-    com_speed = 20  # vertical speed of the CoM (m/s), negative falling
-    time_to_landing = 21  # s, if the posture were frozen now
-    R_target = slice(22, 31)  # a target L-body orientation, row-major
-    yaw_free = 31  # 1 for a face target
-    size = 32
-
-
-def _axis_sign(normal: tuple[float, float, float]) -> tuple[int, int]:
-    axis = int(np.argmax(np.abs(normal)))
-    return axis, int(np.sign(normal[axis]))
-
-
-_AXIS_FACE = {_axis_sign(normal): name for name, normal in FACE_NORMALS.items()}
-_FEATURE = {1: "face", 2: "edge", 3: "corner"}
 
 
 class TwinBodyEnv(gym.Env):
@@ -237,12 +214,7 @@ class TwinBodyEnv(gym.Env):
         self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
         self.data = mujoco.MjData(self.model)
         self._body_L, self._body_R = (self.model.body(name).id for name in BODY_NAMES)
-        geom_ids = [self.model.geom(name).id for name in BODY_NAMES]
-        if geom_ids[1] != geom_ids[0] + 1:
-            raise RuntimeError(f"the MJCF must list the geoms L and R one after the other, got ids {geom_ids}")
-        self._geoms = slice(geom_ids[0], geom_ids[0] + 2)  # a slice: numpy views, no copies, per step
-        self._half_sizes = half_sizes(p)
-        self._vertices_local = plate_vertices(p)
+        self._ground = Ground(self.model, self.data, p, self.contact_tolerance)
 
         self.metadata = {**self.metadata, "render_fps": round(control_frequency)}
         self.action_space = spaces.Box(-1.0, 1.0, shape=(len(ACTUATOR_NAMES),), dtype=np.float32)
@@ -284,8 +256,8 @@ class TwinBodyEnv(gym.Env):
         base = (
             case_drop(self.case) if self.case else random_drop(self.np_random, self.params, target, self.height_range)
         )
-        drop = self._make_drop(base, options, target)
-        self._place(drop)
+        drop = drop_with_options(base, options, target, self.params)
+        self._ground.place(drop)
         self.drop, self.target = drop, drop.target
         self._obs[Obs.R_target] = self.target.R.ravel()
         self._obs[Obs.yaw_free] = float(self.target.yaw_free)
@@ -295,60 +267,6 @@ class TwinBodyEnv(gym.Env):
             self.render()
         info = {"height": self.drop.height, "posture": self.drop.posture.copy(), "target": self.target.name}
         return self._get_obs(), info
-
-    def _make_drop(self, base: Drop, options: dict[str, Any], target: Target) -> Drop:
-        p = self.params
-        q = self._vector_option(options, "posture", base.posture)
-        qd = self._vector_option(options, "velocity", base.velocity)
-        for i, (name, (lo, hi)) in enumerate((("θR1", p.theta_R1_range), ("θR2", p.theta_R2_range))):
-            if not lo <= q[3 + i] <= hi:
-                raise ValueError(
-                    f"posture {name} = {float(q[3 + i])!r} rad is outside its range [{lo:.4g}, {hi:.4g}] rad"
-                )
-        h = options.get("height", base.height)
-        if not (isinstance(h, (int, float, np.floating)) and math.isfinite(h) and h > 0):
-            raise ValueError(f"height must be a finite number > 0 (m), got {h!r}")
-        return Drop(height=float(h), posture=q, velocity=qd, target=target)
-
-    @staticmethod
-    def _vector_option(options: dict[str, Any], key: str, default: NDArray[np.float64]) -> NDArray[np.float64]:
-        if key not in options:
-            return np.array(default, dtype=float)
-        try:
-            value = np.asarray(options[key], dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"{key} must be 5 numbers, got {options[key]!r}") from None
-        if value.shape != (5,) or not np.all(np.isfinite(value)):
-            raise ValueError(f"{key} must be 5 finite numbers [θL1, θL2, θL3, θR1, θR2], got {options[key]!r}")
-        return value
-
-    def _place(self, drop: Drop) -> None:
-        """Set the MuJoCo state to ``drop``: CoM at (0, 0, h0) and at rest, rates as given."""
-        m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
-        # Collision detection is off in flight: RK4's intermediate stages would otherwise apply
-        # contact forces inside the step that crosses the ground. Landing is found geometrically
-        # (the same vertex-below-plane test as MuJoCo's box-plane collision) and contacts are
-        # switched back on at the landing instant, so data.contact then holds the first contacts.
-        m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
-        q, qd = drop.posture, drop.velocity
-        d.qpos[3:7] = posture.matrix_to_quat(posture.euler123_to_matrix(q[:3]))
-        d.qpos[7:9] = q[3:5]
-        d.qvel[3:6] = posture.euler_rates_to_body_rates(q[:3], qd[:3])
-        d.qvel[6:8] = qd[3:5]
-        mujoco.mj_forward(m, d)
-        mujoco.mj_subtreeVel(m, d)
-        # A rigid shift of L's free joint moves the whole device: put the CoM at h0 and at rest.
-        d.qpos[0:3] += np.array([0.0, 0.0, drop.height]) - d.subtree_com[self._body_L]
-        d.qvel[0:3] -= d.subtree_linvel[self._body_L]
-        mujoco.mj_forward(m, d)
-        mujoco.mj_subtreeVel(m, d)
-        lowest = self._lowest_point()[0]
-        if lowest <= 0.0:
-            raise ValueError(
-                f"height {drop.height!r} m is too low for this posture: the device would start "
-                f"{-lowest * 1000:.1f} mm below the ground"
-            )
 
     # ------------------------------------------------------------------ step
     def step(self, action: Any) -> tuple[NDArray[np.float64], float, bool, bool, dict[str, Any]]:
@@ -369,13 +287,13 @@ class TwinBodyEnv(gym.Env):
         t0 = d.time
         # No contact is possible while the CoM stays higher than the device's reach, and the CoM
         # height is exact in free fall: take those physics steps in one call, the rest one by one.
-        safe = self._contact_free_steps()
+        safe = self._ground.contact_free_steps()
         if safe >= self.frame_skip:
             mujoco.mj_step(m, d, nstep=self.frame_skip)
         else:
             if safe > 0:
                 mujoco.mj_step(m, d, nstep=safe)
-            self._landed = self._step_until_contact(self.frame_skip - safe)
+            self._landed = self._ground.step_until_contact(self.frame_skip - safe)
         if self._landed:
             m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         mujoco.mj_forward(m, d)
@@ -408,53 +326,6 @@ class TwinBodyEnv(gym.Env):
             self.render()
         return obs, reward, self._landed, truncated, info
 
-    def _contact_free_steps(self) -> int:
-        """How many physics steps from now the device surely stays clear of the ground."""
-        d, h, g = self.data, self.model.opt.timestep, self.params.gravity
-        z = d.subtree_com[self._body_L, 2] - self.params.reach - 1e-3
-        vz = d.subtree_linvel[self._body_L, 2]
-        if z <= 0.0:
-            return 0
-        # Solve z + vz t - g t²/2 = 0 for the first t > 0 (free fall of the CoM).
-        t = (vz + math.sqrt(vz * vz + 2.0 * g * z)) / g
-        return int(t / h)
-
-    def _step_until_contact(self, nstep: int) -> bool:
-        """Step up to ``nstep`` physics steps; stop at the first ground contact (True if it happened)."""
-        m, d = self.model, self.data
-        for _ in range(nstep):
-            qpos, qvel, time = d.qpos.copy(), d.qvel.copy(), d.time
-            before = self._lowest_height()
-            mujoco.mj_step(m, d)
-            mujoco.mj_kinematics(m, d)
-            after = self._lowest_height()
-            if after <= 0.0:
-                d.qpos[:], d.qvel[:], d.time = qpos, qvel, time
-                self._integrate_to_contact(before, after)
-                return True
-        return False
-
-    def _integrate_to_contact(self, before: float, after: float) -> None:
-        """From a state ``before`` m above the ground, one step ahead of which the device is ``after``
-        (<= 0) m below it, integrate to the touchdown instant by secant steps (a few µs of error)."""
-        m, d = self.model, self.data
-        h = m.opt.timestep
-        remaining = h
-        try:
-            for _ in range(20):
-                # Secant estimate of the time to touchdown, plus 0.1 µs so the step lands just past it.
-                dt = min(remaining, remaining * before / (before - after) + 1e-7)
-                m.opt.timestep = dt
-                mujoco.mj_step(m, d)
-                mujoco.mj_kinematics(m, d)
-                remaining -= dt
-                low = self._lowest_height()
-                if low <= 0.0 or remaining <= 0.0:
-                    return
-                before = low
-        finally:
-            m.opt.timestep = h
-
     # ------------------------------------------------------------------ observation and landing
     def _get_obs(self) -> NDArray[np.float64]:
         d, obs = self.data, self._obs
@@ -467,43 +338,15 @@ class TwinBodyEnv(gym.Env):
         com_z = d.subtree_com[self._body_L, 2]
         vz = d.subtree_linvel[self._body_L, 2]
         g = self.params.gravity
-        h_low = max(self._lowest_height(), 0.0)
+        h_low = max(self._ground.lowest_height(), 0.0)
         obs[Obs.com_height], obs[Obs.com_speed] = com_z, vz
         obs[Obs.time_to_landing] = (vz + math.sqrt(vz * vz + 2.0 * g * h_low)) / g
         return obs.copy()
 
-    def _vertex_heights(self) -> NDArray[np.float64]:
-        """World heights (m) of the 8 vertices of each plate, shape (2, 8): row 0 L, row 1 R."""
-        d, geoms = self.data, self._geoms
-        # Third row of each geom's rotation matrix, dotted with the local vertices.
-        return d.geom_xpos[geoms, 2:3] + d.geom_xmat[geoms, 6:9] @ self._vertices_local.T
-
-    def _lowest_height(self) -> float:
-        """Height (m) of the lowest point of the device."""
-        d, geoms = self.data, self._geoms
-        # A box's lowest vertex is its centre minus the sum of |R[2, i]| * half_size[i].
-        return float((d.geom_xpos[geoms, 2] - np.abs(d.geom_xmat[geoms, 6:9]) @ self._half_sizes).min())
-
-    def _lowest_point(self) -> tuple[float, int]:
-        """Height (m) of the lowest vertex of the device and the index (0 L, 1 R) of its body."""
-        heights = self._vertex_heights()
-        k = int(np.argmin(heights))
-        return float(heights.flat[k]), k // 8
-
-    def _contact_features(self) -> tuple[str, tuple[str, ...], str]:
-        """Body, faces and kind (face/edge/corner) of the first contact with the ground."""
-        heights = self._vertex_heights()
-        low, body = self._lowest_point()
-        heights = heights[body]
-        touching = VERTEX_SIGNS[heights <= low + self.contact_tolerance]
-        shared = [(axis, int(touching[0, axis])) for axis in range(3) if np.all(touching[:, axis] == touching[0, axis])]
-        faces = tuple(_AXIS_FACE[s] for s in shared)
-        return BODY_NAMES[body], faces, _FEATURE.get(len(faces), "face")
-
     def _landing_info(self, obs: NDArray[np.float64]) -> dict[str, Any]:
         omega_L, omega_R, theta_R_dot = obs[Obs.omega_L], obs[Obs.omega_R], obs[Obs.theta_R_dot]
         error = self.target.orientation_error(obs[Obs.R_L].reshape(3, 3))
-        body, faces, feature = self._contact_features()
+        body, faces, feature = self._ground.contact_features()
         on_face = first_contact_on_face(self.target, body, faces)
         rates = np.r_[omega_L, omega_R, theta_R_dot]
         max_rate = max(float(np.linalg.norm(omega_L)), float(np.linalg.norm(omega_R)), float(np.abs(theta_R_dot).max()))

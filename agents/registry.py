@@ -1,0 +1,111 @@
+"""The policies ``evaluate.py`` knows: a name, how to load it, the file it ships in.
+
+A new policy is one :class:`PolicyEntry` in :data:`POLICIES`. Loaders raise
+:class:`PolicyLoadError` naming the file (missing, unreadable, of another kind).
+"""
+
+from __future__ import annotations
+
+import zipfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+
+from agents.baselines import RandomPolicy, ZeroTorquePolicy
+from agents.shipped import PRETRAINED_BC, PRETRAINED_DAGGER, PRETRAINED_MODEL
+
+
+class PolicyLoadError(ValueError):
+    """A policy file that is missing, unreadable or of another kind."""
+
+
+@dataclass(frozen=True)
+class PolicyEntry:
+    """One policy of the report.
+
+    Attributes:
+        name: what ``--policies`` takes.
+        load: ``load(env, path, drops)``: the policy for ``env`` (``path``: its file, ``None`` for
+            the shipped one; ``drops``: how many drops it will fly, for the expert's compilation).
+        shipped: the file it ships in (``None``: built, not loaded).
+        option: the ``evaluate.py`` option that points it at another file.
+        per_env: built anew for every env (the expert plans with the env's physics), rather than
+            loaded once.
+    """
+
+    name: str
+    load: Callable[[gym.Env | None, Path | None, int], Any]
+    shipped: Path | None = None
+    option: str | None = None
+    per_env: bool = False
+
+    @property
+    def dest(self) -> str | None:
+        """The argparse attribute of :attr:`option`."""
+        return None if self.option is None else self.option.lstrip("-").replace("-", "_")
+
+
+def load_sac(env: gym.Env | None, path: Path | None, drops: int = 1) -> Any:
+    """The learned policy: SAC, or the algorithm its run's configuration names (TQC, CrossQ), read
+    from ``config.json`` of its run folder or the ``.config.json`` beside it; a residual run is
+    wrapped around its imitation policy."""
+    from agents.models import load_model
+    from agents.sac import CONFIG_FILE, PRETRAINED_MODEL, SACConfig
+
+    path = PRETRAINED_MODEL if path is None else path
+    if not path.is_file():
+        raise PolicyLoadError(f"model file not found: {path}")
+    try:
+        configs = [path.with_suffix(".config.json"), path.parent / CONFIG_FILE, path.parent.parent / CONFIG_FILE]
+        config = next((SACConfig.read(c) for c in configs if c.is_file()), SACConfig())
+        model = load_model(config, path, device="cpu")
+        if config.residual_of is None:
+            return model
+        from agents.residual import ResidualPolicy, load_imitation
+
+        return ResidualPolicy(load_imitation(config.residual_of), model, config.residual_scale)
+    except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError, OSError) as err:
+        raise PolicyLoadError(f"cannot read model file {path}: {type(err).__name__}: {err}") from None
+
+
+def _imitation(kind: str) -> Callable[[gym.Env | None, Path | None, int], Any]:
+    def load(env: gym.Env | None, path: Path | None, drops: int = 1) -> Any:
+        from agents.bc import BCPolicy  # torch: only when an imitation policy is asked for
+        from agents.dagger import DAggerPolicy
+
+        cls, shipped = {"bc": (BCPolicy, PRETRAINED_BC), "dagger": (DAggerPolicy, PRETRAINED_DAGGER)}[kind]
+        try:
+            return cls.load(shipped if path is None else path)
+        except ValueError as err:
+            raise PolicyLoadError(str(err)) from None
+
+    return load
+
+
+def make_expert(env: gym.Env | None, path: Path | None = None, drops: int = 1) -> Any:
+    """The optimal-control expert for ``env`` (Table III's weights for a Table I case), compiled to C
+    when it will plan enough drops to pay for it, and compiled before the clock runs."""
+    from twinbody_gym.expert import ExpertPolicy
+    from twinbody_gym.ocp import JIT_MIN_SOLVES, Weights
+
+    base = env.unwrapped
+    weights = Weights.for_case(base.case) if base.case else None
+    expert = ExpertPolicy.for_env(env, weights=weights, jit=drops >= JIT_MIN_SOLVES)
+    expert.ocp.compile()  # the decision times are those of solves, not of the compiler
+    return expert
+
+
+POLICIES: dict[str, PolicyEntry] = {
+    e.name: e
+    for e in (
+        PolicyEntry("sac", load_sac, PRETRAINED_MODEL, "--model"),
+        PolicyEntry("dagger", _imitation("dagger"), PRETRAINED_DAGGER, "--dagger-model"),
+        PolicyEntry("expert", make_expert, per_env=True),
+        PolicyEntry("bc", _imitation("bc"), PRETRAINED_BC, "--bc-model"),
+        PolicyEntry("zero", lambda env, path, drops=1: ZeroTorquePolicy()),
+        PolicyEntry("random", lambda env, path, drops=1: RandomPolicy(seed=0)),
+    )
+}

@@ -1,0 +1,8 @@
+"""The registered environment ids, once (registration is in :mod:`twinbody_gym`)."""
+
+#: Random drops (0.5-1.8 m, any orientation), target: battery face down.
+ENV_ID = "TwinBody-v0"
+#: The paper's Table I cases, by case number.
+CASE_ENV_IDS = {1: "TwinBody-Case1-v0", 2: "TwinBody-Case2-v0"}
+#: Every registered id.
+ENV_IDS = (ENV_ID, *CASE_ENV_IDS.values())

@@ -1,0 +1,3 @@
+from twinbody_gym.library.build import main
+
+raise SystemExit(main())

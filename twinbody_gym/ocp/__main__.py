@@ -1,0 +1,3 @@
+from twinbody_gym.ocp.cli import main
+
+main()

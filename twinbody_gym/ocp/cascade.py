@@ -1,0 +1,188 @@
+"""The cascade: the starts :meth:`LandingOCP.solve` tries, in order, until a plan meets the terminal set.
+
+The same for every drop, nothing tuned per drop (:data:`CASCADE`, names in :data:`STAGES`):
+
+1. ``warm_start``: the hard problem (the terminal set as constraints) from the given start;
+2. ``library``: the same from each of the library's guesses (neighbouring solved drops);
+3. ``soft``: the soft problem (the terminal residuals as a penalty), which IPOPT converges from
+   rest, then the hard problem from its solution;
+4. ``continuation``: from the best soft plan so far (or from rest), a 100x stiffer soft problem,
+   then the hard problem;
+5. ``loops``: the soft and then the hard problem from hinge loops inside the hinge ranges;
+6. ``relaxed`` (face targets): the hard problem with the criterion's thinnest margins
+   (:meth:`TerminalSet.relaxed`) from the best soft plan so far (or from rest).
+
+If none meets the terminal set, the solver returns the soft plan closest to it
+(:attr:`Solution.residual`, which counts the clearance), marked infeasible.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+from twinbody_gym import posture
+from twinbody_gym.cases import Drop
+from twinbody_gym.ocp import guesses
+from twinbody_gym.ocp.guesses import Guess
+from twinbody_gym.ocp.problem import PSI_TOLERANCE, Solution, TerminalSet
+from twinbody_gym.posture import Array
+from twinbody_gym.targets import Target
+
+if TYPE_CHECKING:  # the solver runs the stages; they only call it back
+    from twinbody_gym.ocp.solver import LandingOCP
+
+
+class BudgetSpentError(Exception):
+    """The drop's iteration budget is spent: the cascade stops."""
+
+
+@dataclass
+class DropProblem:
+    """One drop's NLP data, shared by the stages; it collects their soft plans and attempts."""
+
+    drop: Drop | None
+    target: Target
+    terminal: TerminalSet
+    x0: Array  # the optimiser's initial state (reduced for drops at rest)
+    at_rest: bool
+    zero_momentum: bool
+    dts: Array
+    warm_start: list[Array] = field(default_factory=list)
+    softs: list[Solution] = field(default_factory=list)
+    attempts: list[tuple[str, str, int, str]] = field(default_factory=list)
+
+    @property
+    def n(self) -> int:
+        return len(self.dts)
+
+    @property
+    def best_soft(self) -> Solution | None:
+        """The soft plan closest to the terminal set so far (its residual counts the clearance)."""
+        return min(self.softs, key=lambda r: r.residual) if self.softs else None
+
+    @property
+    def tgt(self) -> Array:
+        """The NLP's target parameter: the face normal (and a 0), or the target quaternion."""
+        t = self.target
+        return np.r_[t.face_normal, 0.0] if t.yaw_free else posture.matrix_to_quat(t.R)
+
+    def rest(self) -> Guess:
+        return guesses.rest(self.x0, self.n)
+
+
+# ---------------------------------------------------------------------- moves the stages share
+def attempt_soft(ocp: LandingOCP, p: DropProblem, stage: str, guess: Guess, rho: float | None = None):
+    """A soft attempt, kept among the drop's soft plans if it converged (else None)."""
+    soft, converged = ocp.attempt(p, stage, True, guess, rho)
+    if not converged:
+        return None
+    p.softs.append(soft)
+    return soft
+
+
+def hard_from_torques(ocp: LandingOCP, p: DropProblem, stage: str, torques: list[Array]) -> Solution | None:
+    """The hard problem from each torque sequence (rolled out from the drop) until one meets the set."""
+    for tau in torques:
+        if len(tau) != p.n:
+            continue
+        guess = guesses.rollout(ocp.dynamics, p.x0, p.dts, p.at_rest, tau / ocp.params.tau_max)
+        result, _ = ocp.attempt(p, stage, False, guess)
+        if result.feasible:
+            return result
+    return None
+
+
+def soft_then_hard(
+    ocp: LandingOCP, p: DropProblem, stage: str, guess: Guess, rho: float | None = None
+) -> Solution | None:
+    """The soft problem from ``guess``, then the hard one from its solution if it came close."""
+    soft = attempt_soft(ocp, p, stage, guess, rho)
+    if soft is None or soft.residual >= ocp.retry_residual:
+        return None
+    hard, _ = ocp.attempt(p, stage, False, guesses.from_solution(soft, p.at_rest, ocp.params.tau_max))
+    if hard.feasible:
+        return hard
+    if soft.residual <= PSI_TOLERANCE:  # the soft plan is inside the set: good enough
+        return dataclasses.replace(soft, status="feasible")
+    return None
+
+
+# ---------------------------------------------------------------------- the stages
+class Stage(Protocol):
+    """One start of the cascade: a plan inside the terminal set, or None to go on."""
+
+    name: str
+
+    def run(self, ocp: LandingOCP, p: DropProblem) -> Solution | None: ...
+
+
+class WarmStart:
+    name = "warm_start"
+
+    def run(self, ocp: LandingOCP, p: DropProblem) -> Solution | None:
+        return hard_from_torques(ocp, p, self.name, p.warm_start)
+
+
+class FromLibrary:
+    name = "library"
+
+    def run(self, ocp: LandingOCP, p: DropProblem) -> Solution | None:
+        if ocp.library is None or p.drop is None:
+            return None
+        return hard_from_torques(ocp, p, self.name, ocp.library.guesses(p.drop, p.dts))
+
+
+class Soft:
+    name = "soft"
+
+    def run(self, ocp: LandingOCP, p: DropProblem) -> Solution | None:
+        return soft_then_hard(ocp, p, self.name, p.rest())
+
+
+class Continuation:
+    name = "continuation"
+    stiffer = 100.0  # the soft weight, times this
+
+    def run(self, ocp: LandingOCP, p: DropProblem) -> Solution | None:
+        best = p.best_soft
+        if best is not None and best.residual >= ocp.retry_residual:
+            return None
+        guess = p.rest() if best is None else guesses.from_solution(best, p.at_rest, ocp.params.tau_max)
+        return soft_then_hard(ocp, p, self.name, guess, self.stiffer * ocp.soft_weight)
+
+
+class Loops:
+    name = "loops"
+
+    def run(self, ocp: LandingOCP, p: DropProblem) -> Solution | None:
+        for guess in guesses.hinge_loops(ocp.dynamics, p.x0, p.dts, p.at_rest)[: ocp.n_loops]:
+            result = soft_then_hard(ocp, p, self.name, guess)
+            if result is not None:
+                return result
+        return None
+
+
+class Relaxed:
+    name = "relaxed"
+
+    def run(self, ocp: LandingOCP, p: DropProblem) -> Solution | None:
+        if p.terminal.kind != "criterion":
+            return None
+        if not p.softs and attempt_soft(ocp, p, self.name, p.rest()) is None:
+            return None
+        best = p.best_soft
+        if best.residual >= ocp.retry_residual:
+            return None
+        relaxed = dataclasses.replace(p, terminal=TerminalSet.relaxed())  # shares the attempts and softs
+        result, _ = ocp.attempt(relaxed, self.name, False, guesses.from_solution(best, p.at_rest, ocp.params.tau_max))
+        return result if result.feasible else None
+
+
+#: The stages in the order they are tried.
+CASCADE: tuple[Stage, ...] = (WarmStart(), FromLibrary(), Soft(), Continuation(), Loops(), Relaxed())
+#: Their names: what :attr:`Solution.stage` and ``LandingOCP(stages=...)`` take.
+STAGES = tuple(stage.name for stage in CASCADE)

@@ -1,0 +1,195 @@
+"""Direct multiple shooting of the landing problem: the NLP handed to IPOPT through CasADi.
+
+One shooting node per interval (whole control periods of the environment), one RK4 step of the
+analytic model (:mod:`twinbody_gym.dynamics`) per interval. No multipliers to guess (the paper's
+ν, Table III); torque bounds (Eq. 30) and hinge ranges are plain bounds. Drops at rest use the
+zero-momentum model (8 states: Eq. 11 reduced by the conserved momentum), others the full 11.
+
+Two problems per horizon: the *hard* one, with the terminal set (Eq. 29, or the success
+criterion with margins) as constraints, and the *soft* one, with the terminal residuals as a
+penalty of weight ``rho``, which IPOPT converges from rest. Each is built once per horizon length
+and kind and reused for every drop (:meth:`Transcription.nlp`).
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from twinbody_gym.dynamics import NU, NX, NZ, TwinBodyDynamics, quat_multiply, quat_to_matrix_sx
+from twinbody_gym.ocp.problem import CLEARANCE_SMOOTHING, LENGTH_SCALE, PSI_TOLERANCE, TerminalSet, Weights
+from twinbody_gym.params import TwinBodyParams
+
+#: From how many solves in one process ``jit=True`` pays: compiling takes 66 s on the project's
+#: machine (``bench/expert_solve.py`` prints it), then each solve is about 5x faster.
+JIT_MIN_SOLVES = 20
+
+#: Compiled RK4 steps, by parameters and model: compiling (with the derivatives IPOPT asks for)
+#: takes 66 s (see JIT_MIN_SOLVES), once per process.
+_JITTED: dict[tuple[TwinBodyParams, str], ca.Function] = {}
+_COMPILED: set[TwinBodyParams] = set()  # parameters whose derivatives are compiled too
+
+
+@dataclass(frozen=True)
+class NLP:
+    """One transcribed problem: the CasADi ``Opti`` and its variables and parameters."""
+
+    opti: ca.Opti
+    X: ca.MX  # states at the nodes (nx, n+1)
+    U: ca.MX  # normalised torques τ/τmax on the intervals (2, n)
+    x0: ca.MX  # initial state (parameter)
+    dts: ca.MX  # interval lengths (parameter)
+    tgt: ca.MX  # target quaternion, or the face normal (first 3) for a face target (parameter)
+    rho: ca.MX  # weight of the penalty in the soft problem (parameter)
+    cost: ca.MX
+
+
+class Transcription:
+    """Builds (and caches) the NLPs of one set of parameters and weights.
+
+    Args:
+        params: physical parameters.
+        weights: the cost weights of Eq. (31).
+        max_iter: IPOPT iteration limit of a soft problem; a hard one stops at 100.
+        jit: compile the dynamics and their derivatives to machine code (see :data:`JIT_MIN_SOLVES`).
+    """
+
+    def __init__(self, params: TwinBodyParams, weights: Weights, max_iter: int = 300, jit: bool = False) -> None:
+        self.params = params
+        self.weights = weights
+        self.max_iter = max_iter
+        self.jit = jit
+        self.dynamics = TwinBodyDynamics(params, rk4_substeps=1)
+
+    @lru_cache(maxsize=64)  # noqa: B019  (one NLP per horizon length and problem kind, reused)
+    def nlp(self, n: int, yaw_free: bool, soft: bool, at_rest: bool, zero_momentum: bool, terminal: TerminalSet) -> NLP:
+        """The NLP of ``n`` intervals: face (``yaw_free``) or orientation target, soft or hard,
+        reduced model (``at_rest``) or full, with or without the final rate bound (``zero_momentum``)."""
+        nx, step = (NZ, self.dynamics.step_zero_momentum) if at_rest else (NX, self.dynamics.step)
+        if self.jit:
+            step = self.compiled(step)
+        opti = ca.Opti()
+        X = opti.variable(nx, n + 1)
+        U = opti.variable(NU, n)  # τ/τmax
+        x0 = opti.parameter(nx)
+        dts = opti.parameter(n)
+        tgt = opti.parameter(4)
+        p = self.params
+        opti.subject_to(X[:, 0] == x0)
+        # One mapped call of the RK4 step over all intervals: CasADi differentiates the step once
+        # and reuses it, far cheaper than expanding N copies of the dynamics.
+        X_next = step.map(n)(X[:, :n], U * p.tau_max, dts.T)
+        opti.subject_to(ca.vec(X[:, 1:] - X_next) == 0)
+        w, omega0 = self.weights, math.sqrt(p.tau_max / (p.I_m * math.pi))  # Eq. (15)-(17)
+        if at_rest:  # ω_L = A(θR) θ̇R at zero momentum
+            omega_L = self._omega_L(X[4:6, :], X[6:8, :], n + 1)
+            theta_R_dot = X[6:8, :]
+        else:
+            omega_L, theta_R_dot = X[6:9, :], X[9:11, :]
+        q_dot_star = ca.vertcat(omega_L, theta_R_dot) / omega0  # Eq. (18)
+        cost = (ca.DM(w.K).T @ U**2 + ca.DM(w.J).T @ q_dot_star[:, :n] ** 2) @ dts + ca.dot(
+            ca.DM(w.W), q_dot_star[:, n] ** 2
+        )  # Eq. (31)
+        opti.subject_to(opti.bounded(-1, ca.vec(U), 1))  # Eq. (30)
+        opti.subject_to(opti.bounded(p.theta_R1_range[0], X[4, :], p.theta_R1_range[1]))
+        opti.subject_to(opti.bounded(p.theta_R2_range[0], X[5, :], p.theta_R2_range[1]))
+        xf, rates_L, rates_hinge = X[:, n], omega_L[:, n], theta_R_dot[:, n]
+        rates_R = self.dynamics.omega_R(xf[4:6], ca.vertcat(rates_L, rates_hinge))
+        R_f = quat_to_matrix_sx(xf[0:4])
+        if yaw_free:
+            down = R_f @ tgt[0:3]  # the face normal in the world frame: must become -e_z
+            misalignment = 1 + down[2]  # 1 - cos(error): zero only with the face down
+            psi = ca.vertcat(down[0], down[1])
+        else:
+            q_err = quat_multiply(ca.vertcat(tgt[0], -tgt[1:4]), xf[0:4] / ca.norm_2(xf[0:4]))
+            misalignment = ca.sumsqr(q_err[1:4])  # sin²(error / 2)
+            psi = q_err[1:4]
+        # With angular momentum the device cannot stop turning: no bound on the final rates then.
+        rates = ca.vertcat(rates_L, rates_hinge) if zero_momentum else ca.DM.zeros(0)
+        penalty = misalignment + ca.sumsqr(rates)
+        if yaw_free:
+            # The L-body's face touches first: every R-body vertex above the L-body's lowest point.
+            clearance = self.dynamics.clearance(xf[0:4], xf[4:6], CLEARANCE_SMOOTHING)
+            penalty += ca.sumsqr(ca.fmax(terminal.clearance - clearance, 0) / LENGTH_SCALE)
+        rho = opti.parameter()
+        if soft:
+            cost += rho * penalty
+        else:
+            if terminal.kind == "exact":  # Eq. (29)
+                # At zero momentum ω_L = A(θR) θ̇R: θ̇R = 0 stops the L-body too, and asking for both
+                # would make the constraints linearly dependent (IPOPT then stalls).
+                opti.subject_to(ca.vertcat(psi, rates_hinge if zero_momentum else rates) == 0)
+                if yaw_free:
+                    opti.subject_to(down[2] <= 0)
+            else:
+                e = math.radians(terminal.max_error_deg)
+                opti.subject_to(misalignment <= (1 - math.cos(e) if yaw_free else math.sin(e / 2) ** 2))
+                if zero_momentum:
+                    r2 = terminal.max_rate**2
+                    opti.subject_to(opti.bounded(-terminal.max_rate, rates_hinge, terminal.max_rate))
+                    opti.subject_to(ca.vertcat(ca.sumsqr(rates_L), ca.sumsqr(rates_R)) <= r2)
+            if yaw_free:
+                opti.subject_to(clearance >= terminal.clearance)
+        opti.minimize(cost)
+        opti.solver(
+            "ipopt",
+            {"print_time": False},
+            # A small initial barrier: the start is often near a hinge bound (Case 1: θR2 = -82.6°).
+            {
+                "print_level": 0,
+                # The hard problem starts from a converged soft solution or a solved neighbour: it
+                # meets the terminal set within a few dozen iterations or not at all.
+                "max_iter": self.max_iter if soft else min(self.max_iter, 100),
+                "mu_init": 1e-3,
+                "constr_viol_tol": PSI_TOLERANCE / 10,
+                "sb": "yes",
+            },
+        )
+        return NLP(opti, X, U, x0, dts, tgt, rho, cost)
+
+    def _omega_L(self, theta_R: ca.MX, theta_R_dot: ca.MX, m: int) -> ca.MX:
+        """``ω_L = A(θR) θ̇R`` (3×m) for m columns of hinge angles and rates."""
+        A = self.dynamics.connection.map(m)(theta_R)  # 3 × 2m
+        return ca.horzcat(*[A[:, 2 * k : 2 * k + 2] @ theta_R_dot[:, k] for k in range(m)])
+
+    def compiled(self, step: ca.Function) -> ca.Function:
+        """``step`` compiled to machine code, shared by every transcription of these parameters."""
+        key = (self.params, step.name())
+        if key not in _JITTED:
+            x, u, h = (ca.SX.sym(n, step.size1_in(i)) for i, n in enumerate(("x", "tau", "dt")))
+            jit_options = {"flags": ["-O1"], "verbose": False, "directory": tempfile.gettempdir()}
+            options = {"jit": True, "compiler": "shell", "jit_options": jit_options}
+            _JITTED[key] = ca.Function(f"{step.name()}_jit", [x, u, h], [step(x, u, h)], options)
+        return _JITTED[key]
+
+    def compile(self) -> float:
+        """With ``jit``, compile the dynamics and the derivatives IPOPT asks for now, rather than in
+        the first solve (for fair timings); returns the seconds it took (0 if already done)."""
+        if not self.jit or self.params in _COMPILED:
+            return 0.0
+        start = time.perf_counter()
+        for step in (self.dynamics.step_zero_momentum, self.dynamics.step):
+            f = self.compiled(step)
+            f(np.zeros(f.size1_in(0)), np.zeros(NU), 0.0)  # CasADi compiles at the first call
+        # The derivatives are compiled when an NLP first needs them: a small soft problem from rest
+        # (both kinds of final-rate handling share the reduced model's derivatives).
+        for at_rest in (True, False):
+            nlp = self.nlp(2, True, True, at_rest, True, TerminalSet())
+            nx = NZ if at_rest else NX
+            x0 = np.zeros(nx)
+            x0[0] = 1.0
+            nlp.opti.set_value(nlp.x0, x0)
+            nlp.opti.set_value(nlp.dts, np.full(2, 0.02))
+            nlp.opti.set_value(nlp.tgt, [0.0, 0.0, 1.0, 0.0])
+            nlp.opti.set_value(nlp.rho, 1.0)
+            nlp.opti.set_initial(nlp.X, np.tile(x0, (3, 1)).T)
+            nlp.opti.set_initial(nlp.U, np.zeros((NU, 2)))
+            nlp.opti.solve_limited()
+        _COMPILED.add(self.params)
+        return time.perf_counter() - start
