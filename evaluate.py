@@ -137,8 +137,9 @@ def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
                 records[n] = backend.map(work, seeds, chunk=10, desc=f"{n:>8}", progress=not args.no_progress)
     expert = records.get("expert")
     report: dict[str, Any] = {"env": args.env, "seed": args.seed, "episodes": args.episodes}
-    for name, key in (("sac", "model"), ("bc", "bc_model"), ("dagger", "dagger_model")):
-        report[key] = _shown(policy_file(args, name), name) if name in loaded else None
+    for name, entry in POLICIES.items():  # the policy files flown: report["model"] (SAC), ["dagger_model"]...
+        if entry.option is not None:
+            report[entry.dest] = _shown(policy_file(args, name), name) if name in loaded else None
     report["policies"] = {n: summarize(records[n], expert) for n in names}
     report["drops"] = [r.to_dict() for n in names for r in records[n]]
     if not args.no_cases:

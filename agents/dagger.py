@@ -71,7 +71,6 @@ from twinbody_gym.rollout import episode
 from twinbody_gym.seeds import VALIDATION_SEED
 from twinbody_gym.symmetry import mirror_action, mirror_observation
 
-#: The DAgger policy shipped with the repository (``python -m agents.dagger``; see the README).
 CONFIG_FILE = "config.json"
 ROUNDS_FILE = "rounds.json"
 BEST_FILE = "best.pt"

@@ -180,9 +180,9 @@ def load(dataset_id: str = DATASET_ID, env: gym.Env | None = None):
         ) from None
     if env is not None:
         made_with = json.loads(dataset.storage.metadata["twinbody_params"])
-        here = json.loads(json.dumps(env.unwrapped.params.to_dict()))
-        if made_with != here:
-            diff = sorted(k for k in here if made_with.get(k) != here[k])
+        here = env.unwrapped.params.to_dict()
+        diff = env.unwrapped.params.differences(made_with)
+        if diff:
             raise ValueError(
                 f"dataset {dataset_id!r} was made with {', '.join(f'{k}={made_with.get(k)!r}' for k in diff)}; "
                 f"this env has {', '.join(f'{k}={here[k]!r}' for k in diff)}"

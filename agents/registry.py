@@ -32,8 +32,8 @@ class PolicyEntry:
             the shipped one; ``drops``: how many drops it will fly, for the expert's compilation).
         shipped: the file it ships in (``None``: built, not loaded).
         option: the ``evaluate.py`` option that points it at another file.
-        per_env: built anew for every env (the expert plans with the env's physics), rather than
-            loaded once.
+        per_env: built anew for every env (the expert plans with the env's physics; the random
+            policy starts its generator again), rather than loaded once.
     """
 
     name: str
@@ -106,6 +106,7 @@ POLICIES: dict[str, PolicyEntry] = {
         PolicyEntry("expert", make_expert, per_env=True),
         PolicyEntry("bc", _imitation("bc"), PRETRAINED_BC, "--bc-model"),
         PolicyEntry("zero", lambda env, path, drops=1: ZeroTorquePolicy()),
-        PolicyEntry("random", lambda env, path, drops=1: RandomPolicy(seed=0)),
+        # A fresh generator per env: each env's draws are reproducible on their own.
+        PolicyEntry("random", lambda env, path, drops=1: RandomPolicy(seed=0), per_env=True),
     )
 }

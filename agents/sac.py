@@ -3,7 +3,7 @@
 :class:`SACConfig` is the single source of truth for a training run: ``train.py`` builds the env
 and the model from it and writes it as ``config.json`` beside the model, so a run can be read,
 repeated and resumed from its folder alone. The defaults are the configuration the shipped
-policy was trained with (see the README for how they were chosen and what they reach).
+policy was trained with (docs/training.md says how they were chosen and what they reach).
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ ALGOS = ("sac", "tqc", "crossq")
 #: physics, the drops and the success criterion as they are (so success rates stay comparable with
 #: the expert's).
 TRAINING_ENV_KWARGS = ("energy_weight", "orientation_weight", "velocity_weight", "control_frequency")
-#: The SAC policy shipped with the package (trained by ``python train.py``; see the README).
 
 
 @dataclass
@@ -48,7 +47,7 @@ class SACConfig:
     # The landing dominates the return: at the env's default weights (1/rad, 0.1 s/rad) full torque
     # through a whole fall costs as much as 1 rad of error, and SAC learned to stay still.
     env_kwargs: dict[str, Any] = field(default_factory=lambda: {"orientation_weight": 10.0, "velocity_weight": 1.0})
-    # 100,000 steps: 28.7 min on one core at two updates per step, demonstrations included (README).
+    # 100,000 steps: 28.7 min on one core at two updates per step, demonstrations included (docs/training.md).
     total_timesteps: int = 100_000
     seed: int = 0
     n_envs: int = 1

@@ -14,7 +14,16 @@ from twinbody_gym.dynamics import TwinBodyDynamics
 from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.library import DEFAULT_LIBRARY, PlanLibrary
 from twinbody_gym.observation import Obs
-from twinbody_gym.ocp import STAGES, LandingOCP, Solution, TerminalSet, Weights, fall_horizon, plot_solution
+from twinbody_gym.ocp import (
+    PSI_TOLERANCE,
+    STAGES,
+    LandingOCP,
+    Solution,
+    TerminalSet,
+    Weights,
+    fall_horizon,
+    plot_solution,
+)
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.targets import face_target
 
@@ -175,9 +184,17 @@ def test_a_face_drop_is_solved_into_the_success_criterion_with_margins(criterion
 
 
 def test_the_residual_counts_the_clearance(criterion_solution):
-    low = Solution(**{**criterion_solution.__dict__, "clearance": -1e-3})
-    assert low.residual == pytest.approx((TerminalSet().clearance + 1e-3) / 0.05)
-    assert not low.meets_criterion
+    """A plan that ends with the R-body too close to (or below) the L-body's lowest point is outside
+    the terminal set, the farther the more; below it, it fails the criterion (R would touch first)."""
+    import dataclasses
+
+    def ending(clearance: float) -> Solution:
+        return dataclasses.replace(criterion_solution, clearance=clearance)
+
+    margin = criterion_solution.terminal.clearance
+    assert criterion_solution.residual < PSI_TOLERANCE and ending(2 * margin).residual < PSI_TOLERANCE
+    assert 0 < ending(margin / 2).residual < ending(0.0).residual < ending(-1e-3).residual
+    assert ending(margin / 2).meets_criterion and not ending(-1e-3).meets_criterion
 
 
 @pytest.mark.parametrize("stage", STAGES)

@@ -134,7 +134,7 @@ def hinge_limit_active(env: TwinBodyEnv) -> bool:
 def test_landing_orientation_converges_when_the_step_is_halved():
     # Full-torque bang-bang on both motors, switching every 80 ms and 60 ms, over a 1.5 m fall; the
     # hinges swing through tens of degrees but stay off their stops (a stop is a soft constraint
-    # whose onset RK4 integrates to first order only: see the README).
+    # whose onset RK4 integrates to first order only: see docs/report.md, "Known limits").
     actions = np.array(
         [[np.sign(np.cos(2 * np.pi * (k + 0.5) / 16)), np.sign(np.cos(2 * np.pi * (k + 0.5) / 12))] for k in range(300)]
     )

@@ -41,7 +41,7 @@ def build_mjcf(params: TwinBodyParams) -> str:
     r1lo, r1hi = p.theta_R1_range
     r2lo, r2hi = p.theta_R2_range
     # RK4: the free flight is smooth, so a fourth-order integrator keeps angular momentum and the
-    # landing orientation accurate at a 1 ms step (see the step-halving test and README).
+    # landing orientation accurate at a 1 ms step (see the step-halving test and docs/report.md, "Known limits").
     return f"""<mujoco model="twinbody">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{p.timestep:.12g}" integrator="RK4" gravity="0 0 {-p.gravity:.12g}"

@@ -16,7 +16,7 @@ Reading of the paper (Sec. IV, Tables I-II; see ``docs/paper-reading.md`` sectio
   ``l/2`` from it (Eq. 4-5, whose ``b/2`` factor we read as the distance ``l/2``).
 * ``tau_max``: the paper's "2.5 kg-cm" is ambiguous (kgf·cm = 0.245 N·m, gf·cm = 2.45e-4 N·m).
   The default ``5e-3 N·m`` (51 gf·cm, a small geared micro-motor) is chosen from measured optimal
-  solutions (README, "Choice of tau_max"): both Table I cases are feasible with a wide margin,
+  solutions (docs/environment.md, "Choice of tau_max"): both Table I cases are feasible with a wide margin,
   while on random drops of ``TwinBody-v0`` the bound is active in part of the expert's solutions
   and a part of the drops stays out of the expert's reach.
 """
@@ -125,6 +125,24 @@ class TwinBodyParams:
     def to_dict(self) -> dict[str, object]:
         """Plain dict of the public fields (for saving configurations)."""
         return asdict(self)
+
+    def differences(self, recorded: dict[str, object]) -> list[str]:
+        """The fields whose value differs from ``recorded`` (as a JSON file holds them, see
+        :func:`same_values`), and those only one side has, sorted."""
+        mine = self.to_dict()
+        keys = set(mine) | set(recorded)
+        return sorted(k for k in keys if k not in mine or k not in recorded or not same_values(mine[k], recorded[k]))
+
+
+def same_values(a: object, b: object) -> bool:
+    """Equal as recorded settings: numbers to round-off, tuples and lists alike, dicts key by key."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(same_values(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(same_values(x, y) for x, y in zip(a, b))
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        return math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-15)
+    return a == b
 
 
 # The plates' geometry, read by the MuJoCo model, the analytic model and the env.

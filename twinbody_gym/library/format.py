@@ -17,7 +17,6 @@ longer relabel a file. Both are read; version 2 is written.
 from __future__ import annotations
 
 import json
-import math
 import os
 import zipfile
 from dataclasses import dataclass, fields
@@ -30,6 +29,7 @@ from twinbody_gym import __version__, posture
 from twinbody_gym.cases import Drop
 from twinbody_gym.ocp import LandingOCP, Solution
 from twinbody_gym.params import TwinBodyParams
+from twinbody_gym.params import same_values as same
 from twinbody_gym.posture import Array
 from twinbody_gym.seeds import LIBRARY_SEED_BASE
 from twinbody_gym.targets import face_target
@@ -205,17 +205,6 @@ def write(path: Path, header: dict[str, Any], rows: dict[str, Array]) -> None:
     os.replace(tmp, path)
 
 
-def same(a: Any, b: Any) -> bool:
-    """Equal as settings: numbers to round-off, tuples and lists alike, dicts key by key."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
-        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
-    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
-        return math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-15)
-    return a == b
-
-
 def check_header(
     header: dict[str, Any],
     where: object,
@@ -226,10 +215,10 @@ def check_header(
     """Raise :class:`LibraryError` if the header says the drops were solved for other parameters,
     another control period or another target than these (those given)."""
     if params is not None:
-        mine, theirs = header["params"], params.to_dict()
-        for name in sorted(set(mine) | set(theirs)):
-            if not same(mine.get(name), theirs.get(name)):
-                raise LibraryError(f"{where} was solved for {name}={mine.get(name)!r}, not {theirs.get(name)!r}")
+        mine, theirs, differ = header["params"], params.to_dict(), params.differences(header["params"])
+        if differ:  # the first, by name
+            name = differ[0]
+            raise LibraryError(f"{where} was solved for {name}={mine.get(name)!r}, not {theirs.get(name)!r}")
     if control_period is not None and not same(header["ocp"]["control_period"], control_period):
         raise LibraryError(
             f"{where} was solved at a control period of {header['ocp']['control_period']!r} s, not {control_period!r} s"

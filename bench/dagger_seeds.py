@@ -1,0 +1,95 @@
+"""The seeds' spread of DAgger's default recipe: the same run with other seeds, judged on unseen drops.
+
+For each seed, a DAgger run (``agents.dagger``, default configuration but the seed) on all the
+shipped library's solved drops, in ``<--runs>/seed<S>`` (resumed if it is there, skipped if
+finished); its best round (chosen on the validation drops, seeds 1,000,000+) and its round 0
+(plain cloning) then fly the report's drops (seeds 0..199, ``evaluate.py``'s), which no run trained
+on or was selected on. The expert's landings on the same drops come from an ``evaluate.py --json``
+report (default ``docs/report/report.json``).
+
+    python bench/dagger_seeds.py --seeds 0,1,2 --json bench/results/dagger_seeds.json
+
+The last line is the mean over the seeds of DAgger's landings over the expert's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import evaluate
+from agents.dagger import BEST_FILE, DAggerConfig, DAggerPolicy, DAggerRun
+from agents.evaluation import run_policy
+from twinbody_gym.ids import ENV_ID
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", default="0,1,2", help="run seeds, comma-separated")
+    parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "dagger_seeds", help="folder of the runs")
+    parser.add_argument("--episodes", type=int, default=evaluate.DEFAULT_EPISODES, help="report drops flown")
+    parser.add_argument("--expert-report", type=Path, default=ROOT / "docs" / "report" / "report.json")
+    parser.add_argument("--workers", type=int, default=None, help="rollout processes of a run that trains")
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+    drops = list(range(args.episodes))
+    report = json.loads(args.expert_report.read_text())["drops"]
+    expert = {d["seed"]: d["success"] for d in report if d["policy"] == "expert" and d["seed"] in set(drops)}
+    if len(expert) != len(drops):
+        raise SystemExit(f"{args.expert_report} lacks expert records of some of the {len(drops)} report drops")
+    env = gym.make(ENV_ID)
+    runs = []
+    for seed in (int(s) for s in args.seeds.split(",")):
+        run = DAggerRun(DAggerConfig(seed=seed, workers=args.workers), args.runs / f"seed{seed}", progress=False)
+        run.run()
+        best = run_policy(env, DAggerPolicy.load(run.dir / BEST_FILE), drops, f"seed {seed}", progress=False)
+        cloned = run_policy(env, DAggerPolicy.load(run.model_file(0)), drops, f"cloning {seed}", progress=False)
+        landed = [r.seed for r in best if r.success]
+        runs.append(
+            {
+                "seed": seed,
+                "best_round": run.best_round(),
+                "validation_success": [r["validation_success"] for r in run.log],
+                "report_success": len(landed) / len(drops),
+                "report_landed": len(landed),
+                "cloning_report_success": float(np.mean([r.success for r in cloned])),
+                "landed_not_by_expert": sum(not expert[s] for s in landed),
+                "train_seconds": sum(r["seconds"] for r in run.log),
+            }
+        )
+        r = runs[-1]
+        print(
+            f"seed {seed}: best round {r['best_round']} (validation {max(r['validation_success']):.2f}); report drops "
+            f"landed {r['report_landed']}/{len(drops)}, cloning {r['cloning_report_success']:.1%}; "
+            f"{r['train_seconds'] / 60:.1f} min",
+            flush=True,
+        )
+    success = np.array([r["report_success"] for r in runs])
+    expert_landed = int(sum(expert.values()))
+    summary = {
+        "episodes": len(drops),
+        "expert_landed": expert_landed,
+        "report_success_mean": float(success.mean()),
+        "report_success_std": float(success.std(ddof=1)) if len(runs) > 1 else None,
+        "report_success_min": float(success.min()),
+        "report_success_max": float(success.max()),
+        "runs": runs,
+    }
+    print(
+        f"DAgger on {len(drops)} report drops over {len(runs)} seeds: {success.mean():.1%} mean "
+        f"(min {success.min():.1%}, max {success.max():.1%}); the expert lands {expert_landed}"
+    )
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(summary, indent=1) + "\n")
+    print(f"dagger_to_expert_landings_mean: {success.mean() * len(drops) / max(expert_landed, 1):.3f}")
+
+
+if __name__ == "__main__":
+    main()
