@@ -8,6 +8,7 @@ on or was selected on. The expert's landings on the same drops come from an ``ev
 report (default ``docs/report/report.json``).
 
     python bench/dagger_seeds.py --seeds 0,1,2 --json bench/results/dagger_seeds.json
+    python bench/dagger_seeds.py --epochs 40 --runs runs/dagger_seeds_e40 --json bench/results/dagger_seeds_e40.json
 
 The last line is the mean over the seeds of DAgger's landings over the expert's.
 """
@@ -35,6 +36,7 @@ def main() -> None:
     parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "dagger_seeds", help="folder of the runs")
     parser.add_argument("--episodes", type=int, default=evaluate.DEFAULT_EPISODES, help="report drops flown")
     parser.add_argument("--expert-report", type=Path, default=ROOT / "docs" / "report" / "report.json")
+    parser.add_argument("--epochs", type=int, default=DAggerConfig().epochs, help="the recipe's passes of round 0")
     parser.add_argument("--workers", type=int, default=None, help="rollout processes of a run that trains")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
@@ -46,7 +48,8 @@ def main() -> None:
     env = gym.make(ENV_ID)
     runs = []
     for seed in (int(s) for s in args.seeds.split(",")):
-        run = DAggerRun(DAggerConfig(seed=seed, workers=args.workers), args.runs / f"seed{seed}", progress=False)
+        config = DAggerConfig(seed=seed, epochs=args.epochs, workers=args.workers)
+        run = DAggerRun(config, args.runs / f"seed{seed}", progress=False)
         run.run()
         best = run_policy(env, DAggerPolicy.load(run.dir / BEST_FILE), drops, f"seed {seed}", progress=False)
         cloned = run_policy(env, DAggerPolicy.load(run.model_file(0)), drops, f"cloning {seed}", progress=False)
@@ -73,6 +76,7 @@ def main() -> None:
     success = np.array([r["report_success"] for r in runs])
     expert_landed = int(sum(expert.values()))
     summary = {
+        "epochs": args.epochs,
         "episodes": len(drops),
         "expert_landed": expert_landed,
         "report_success_mean": float(success.mean()),

@@ -190,6 +190,9 @@ class Transcription:
             nlp.opti.set_value(nlp.rho, 1.0)
             nlp.opti.set_initial(nlp.X, np.tile(x0, (3, 1)).T)
             nlp.opti.set_initial(nlp.U, np.zeros((NU, 2)))
-            nlp.opti.solve_limited()
+            try:
+                nlp.opti.solve_limited()
+            except RuntimeError:  # whatever IPOPT makes of it: the functions are compiled by now
+                pass
         _COMPILED.add(self.params)
         return time.perf_counter() - start
