@@ -80,7 +80,7 @@ def main() -> None:
             "library_drops": n,
             "solved_demonstration_drops": len(library_seeds(SACConfig(demo_drops=n))),
             "seed": args.seed,
-            "model": str(model.relative_to(ROOT)) if model.resolve().is_relative_to(ROOT) else str(model),
+            "model": str(model.resolve().relative_to(ROOT)) if model.resolve().is_relative_to(ROOT) else str(model),
             "report_success": landed / len(seeds),
             "report_landed": landed,
             "expert_landed": expert_landed,
