@@ -45,4 +45,4 @@ def test_a_dead_worker_is_a_clear_error_after_what_came_back() -> None:
     with pytest.raises(BackendError, match="a worker process died"):
         for part, _ in ProcessBackend(2).iter_chunks(functools.partial(_dies_on, 6), list(range(10)), chunk=2):
             got += part
-    assert got == list(range(len(got))) and len(got) < 6  # in order, and nothing past the dead chunk
+    assert got == list(range(len(got))) and len(got) <= 6  # in order, and nothing from the dead chunk on
