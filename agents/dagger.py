@@ -66,7 +66,7 @@ from twinbody_gym.expert import process_expert
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.library import DEFAULT_LIBRARY, LibraryError, PlanLibrary
 from twinbody_gym.observation import Obs
-from twinbody_gym.parallel import default_workers, map_chunks
+from twinbody_gym.parallel import map_chunks
 from twinbody_gym.rollout import episode
 from twinbody_gym.seeds import VALIDATION_SEED
 from twinbody_gym.symmetry import mirror_action, mirror_observation
@@ -331,8 +331,7 @@ class DAggerRun:
         if not self.round_file(i).exists():  # flown, not yet fitted: reuse the labels
             model = None if i == 0 else str(self.model_file(i - 1))
             work = functools.partial(fly, cfg.env_id, str(cfg.library_path()), model, cfg.beta(i), (cfg.seed, i))
-            workers = cfg.workers or default_workers(len(self.seeds))
-            flights = map_chunks(work, self.seeds, workers, chunk=25, desc=f"round {i} flights", progress=self.progress)
+            flights = map_chunks(work, self.seeds, cfg.workers, chunk=25, desc=f"round {i} flights", progress=self.progress)
             arrays = {k: np.concatenate([f[k] for f in flights]) for k in ("obs", "label", "by_expert", "deviation")}
             arrays["success"] = np.array([f["success"] for f in flights])
             arrays["seed"] = np.array(self.seeds)

@@ -26,7 +26,7 @@ from agents.sac import SACConfig, make_training_env
 from twinbody_gym.expert import process_expert
 from twinbody_gym.library import DEFAULT_LIBRARY, PlanLibrary
 from twinbody_gym.ocp import JIT_MIN_SOLVES
-from twinbody_gym.parallel import default_workers, map_chunks
+from twinbody_gym.parallel import map_chunks
 from twinbody_gym.rollout import rollout
 
 DEMO_FILE = "demos.npz"
@@ -81,9 +81,7 @@ def collect(
     else:
         library, jit = str(library_path(config)), False  # stored plans: no solve
     work = functools.partial(_expert_episodes, config, jit, library)
-    episodes = map_chunks(
-        work, seeds, workers or default_workers(len(seeds)), chunk=25, desc="expert demos", progress=progress
-    )
+    episodes = map_chunks(work, seeds, workers, chunk=25, desc="expert demos", progress=progress)
     return {
         k: np.asarray([v for e in episodes for v in e[k]], dtype=np.float32 if k == "action" else None) for k in _FIELDS
     }

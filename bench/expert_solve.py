@@ -42,7 +42,7 @@ from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.observation import Obs
 from twinbody_gym.ocp import TerminalSet
-from twinbody_gym.parallel import default_workers, map_chunks
+from twinbody_gym.parallel import ProcessBackend
 from twinbody_gym.rollout import episode
 
 ARMS = {
@@ -136,14 +136,14 @@ def main() -> None:
     if unknown or args.drops < 1:
         parser.error(f"unknown arm(s) {unknown} (known: {sorted(ARMS)}) or --drops < 1 ({args.drops})")
     items = [(arm, seed) for seed in range(args.drops) for arm in arms]
-    workers = args.workers or default_workers(len(items))
+    backend = ProcessBackend(args.workers, len(items))
     started = time.time()
     # Chunks of one drop per arm, interleaved: every process meets every arm, and each arm's solves
     # share the cores the same way.
-    records = map_chunks(run, items, workers, chunk=len(arms), desc="expert drops", unit="drop")
+    records = backend.map(run, items, chunk=len(arms), desc="expert drops", unit="drop")
     summary = summarize(records, arms)
     print(
-        f"{args.drops} drops of TwinBody-v0 (seeds 0-{args.drops - 1}), {workers} processes, {time.time() - started:.0f} s"
+        f"{args.drops} drops of TwinBody-v0 (seeds 0-{args.drops - 1}), {backend.workers} processes, {time.time() - started:.0f} s"
     )
     header = f"{'arm':10s} {'meet crit.':>10s} {'meet set':>9s} {'landed':>7s} | {'landed':>7s} {'R first':>7s} {'median s':>8s} {'p95 s':>6s}"
     print(f"{'':10s} {'(bench drops 0-' + str(BENCH_DROPS - 1) + ')':>28s} | (all {args.drops} drops)")

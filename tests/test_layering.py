@@ -57,7 +57,7 @@ def _imports(path: Path) -> set[str]:
     return out
 
 
-GRAPH = {name: {m for m in _imports(path)} for name, path in MODULES.items()}
+GRAPH = {name: _imports(path) for name, path in MODULES.items()}
 
 
 def _reaches(start: str, prefixes: tuple[str, ...], through: str = "", exact: bool = False) -> list[str]:

@@ -200,9 +200,10 @@ class RayBackend(Backend):
                 stack.enter_context(self)
             task = self._ray.remote(num_cpus=1)(_call)
             fn_ref = self._ray.put(fn)  # shipped once, not with every chunk
-            refs = [task.remote(fn_ref, part) for part in _chunks(items, chunk)]
+            parts = _chunks(items, chunk)
+            refs = [task.remote(fn_ref, part) for part in parts]
             try:
-                for part, ref in zip(_chunks(items, chunk), refs):
+                for part, ref in zip(parts, refs):
                     yield part, self._ray.get(ref)
             finally:
                 for ref in refs:  # interrupted: drop what has not run
@@ -238,16 +239,6 @@ def add_backend_arguments(parser: argparse.ArgumentParser, workers: int | None =
 
 def backend_from_args(args: argparse.Namespace, items: int = 1 << 30) -> Backend:
     return make_backend(args.backend, args.workers, items, args.address)
-
-
-def iter_chunks(
-    fn: Callable[[list[T]], list[Any]],
-    items: Sequence[T],
-    workers: int,
-    chunk: int = 5,
-) -> Iterator[tuple[list[T], list[Any]]]:
-    """:meth:`Backend.iter_chunks` on ``workers`` local processes."""
-    yield from ProcessBackend(workers).iter_chunks(fn, items, chunk)
 
 
 def map_chunks(

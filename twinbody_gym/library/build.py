@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -67,8 +68,6 @@ def read_journal(path: Path) -> list[PlanRecord]:
 
 
 def append_journal(path: Path, records: list[PlanRecord]) -> None:
-    import os
-
     with path.open("a") as f:
         for record in records:
             f.write(record.to_json() + "\n")
