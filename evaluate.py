@@ -4,6 +4,7 @@
     python evaluate.py --model runs/X/model.zip --policies sac,zero --episodes 50 --json report.json
     python evaluate.py --plots docs/report                # PNG figures too
     python evaluate.py --policies expert --workers 8      # the drops spread over 8 processes (or --backend ray)
+    python evaluate.py --env TwinBody-Goal-v0 --no-cases  # a desired posture per drop: the table by goal kind too
 
 Drop ``i`` is ``env.reset(seed=SEED + i)``. Per policy: landing success rate with its 95% Wilson
 interval, mean torque energy (N²·m²·s), energy relative to the expert on the drops both land,
@@ -11,7 +12,9 @@ orientation error at landing (median, 95th percentile), the largest residual rat
 the wall time per decision. The paper's two cases (Table I) are run too. By default everything runs
 in this process, one drop after another, so the decision times are those of an idle core; with
 ``--workers`` or ``--backend ray`` the drops are spread (the landings are the same; the random
-policy's draws are not). Errors in the arguments
+policy's draws are not). On ``TwinBody-Goal-v0`` the policies fly its flat observation
+(``twinbody_gym.wrappers.FlatGoalObservation``; those trained on ``TwinBody-v0`` see its first 32
+entries, that env's layout) and the report adds the table by goal kind. Errors in the arguments
 (a missing model file, an unknown policy or env id) print one line and exit with status 2.
 """
 
@@ -28,10 +31,12 @@ import gymnasium as gym
 
 import twinbody_gym
 from agents.evaluation import EpisodeRecord, Trajectory, run_episode, run_policy, summarize
-from agents.registry import POLICIES, PolicyLoadError
-from twinbody_gym.ids import CASE_ENV_IDS, ENV_ID
+from agents.registry import POLICIES, PolicyLoadError, for_observation
+from twinbody_gym.goals import GOAL_KINDS
+from twinbody_gym.ids import CASE_ENV_IDS, ENV_ID, GOAL_ENV_ID
 from twinbody_gym.parallel import BackendError, add_backend_arguments, backend_from_args
 from twinbody_gym.seeds import REPORT_SEED
+from twinbody_gym.wrappers import FlatGoalObservation
 
 #: The report's drops: env.reset(seed=SEED + i), i < DEFAULT_EPISODES (seed 0 by default).
 DEFAULT_EPISODES = 200
@@ -46,7 +51,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     for entry in POLICIES.values():
         if entry.option is not None:
             parser.add_argument(
-                entry.option, type=Path, default=None, help=f"{entry.name} policy file (default: the shipped {entry.shipped.name})"
+                entry.option,
+                type=Path,
+                default=None,
+                help=f"{entry.name} policy file (default: the shipped {entry.shipped.name})",
             )
     parser.add_argument("--policies", default=",".join(POLICIES), help=f"comma-separated, from {', '.join(POLICIES)}")
     parser.add_argument("--env", default=ENV_ID, help=f"env id of the drops (default {ENV_ID})")
@@ -72,7 +80,7 @@ def check_args(args: argparse.Namespace) -> list[str]:
             f"unknown policy {', '.join(map(repr, unknown)) or repr(args.policies)}; choose from {', '.join(POLICIES)}"
         )
     if args.env not in gym.registry:
-        raise UsageError(f"unknown env id {args.env!r}; registered: {', '.join(twinbody_gym.ENV_IDS)}")
+        raise UsageError(f"unknown env id {args.env!r}; registered: {', '.join([*twinbody_gym.ENV_IDS, GOAL_ENV_ID])}")
     if args.episodes < 1:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     return list(dict.fromkeys(names))
@@ -81,12 +89,18 @@ def check_args(args: argparse.Namespace) -> list[str]:
 _WORKER_POLICIES: dict[tuple, Any] = {}
 
 
+def make_env(env_id: str) -> gym.Env:
+    """The env of the report: a goal env's ``Dict`` observation flattened (``FlatGoalObservation``)."""
+    env = gym.make(env_id)
+    return FlatGoalObservation(env) if isinstance(env.observation_space, gym.spaces.Dict) else env
+
+
 def fly(name: str, path: Path | None, env_id: str, drops: int, seeds: list[int]) -> list[EpisodeRecord]:
     """The policy on the drops ``seeds`` of ``env_id``, in a worker (policy and env built once per worker)."""
     key = (name, path, env_id, drops)
     if key not in _WORKER_POLICIES:
-        env = gym.make(env_id)
-        _WORKER_POLICIES[key] = (env, POLICIES[name].load(env, path, drops))
+        env = make_env(env_id)
+        _WORKER_POLICIES[key] = (env, for_observation(POLICIES[name].load(env, path, drops), POLICIES[name], env))
     env, policy = _WORKER_POLICIES[key]
     return [run_episode(env, policy, seed, name) for seed in seeds]
 
@@ -121,9 +135,13 @@ def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
     loaded = {n: load_policy(n, None, policy_file(args, n)) for n in names if not POLICIES[n].per_env}
 
     def policy(name: str, env: gym.Env, drops: int = 1) -> Any:
-        return loaded[name] if name in loaded else load_policy(name, env, policy_file(args, name), drops)
+        chosen = loaded[name] if name in loaded else load_policy(name, env, policy_file(args, name), drops)
+        try:
+            return for_observation(chosen, POLICIES[name], env)
+        except PolicyLoadError as err:
+            raise UsageError(str(err)) from None
 
-    env = gym.make(args.env)
+    env = make_env(args.env)
     backend = backend_from_args(args, items=len(seeds))
     # The expert first: the other policies' energy ratios are taken against it.
     order = sorted(names, key=lambda n: n != "expert")
@@ -141,6 +159,11 @@ def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
         if entry.option is not None:
             report[entry.dest] = _shown(policy_file(args, name), name) if name in loaded else None
     report["policies"] = {n: summarize(records[n], expert) for n in names}
+    kinds = [k for k in GOAL_KINDS if any(r.goal_kind == k for r in records[names[0]])]
+    if kinds:  # TwinBody-Goal-v0: the same summaries, by goal kind
+        report["by_goal_kind"] = {
+            k: {n: summarize([r for r in records[n] if r.goal_kind == k], expert) for n in names} for k in kinds
+        }
     report["drops"] = [r.to_dict() for n in names for r in records[n]]
     if not args.no_cases:
         report["cases"] = {}
@@ -177,6 +200,9 @@ def print_table(report: dict[str, Any]) -> None:
         "(deg); rate: largest body or hinge rate at landing (rad/s); ms/step: mean decision time; 1st ms: median "
         "time of a drop's first decision (the expert's plan)"
     )
+    for kind, by_policy in report.get("by_goal_kind", {}).items():
+        cells = ", ".join(f"{n} {s['success_rate']:.0%}" for n, s in by_policy.items())
+        print(f"goal kind {kind} ({next(iter(by_policy.values()))['episodes']} drops): {cells}")
     for case, results in report.get("cases", {}).items():
         cells = ", ".join(
             f"{n} {'success' if r['success'] else 'fail'} ({r['orientation_error_deg']:.2f}°, {r['energy']:.3g})"

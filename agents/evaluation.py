@@ -52,6 +52,7 @@ class EpisodeRecord:
     decision_time_mean_ms: float
     decision_time_max_ms: float
     decision_time_first_ms: float  # the expert plans the whole landing at the first decision
+    goal_kind: str | None = None  # TwinBody-Goal-v0's kind of goal of the drop (twinbody_gym.goals)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -70,7 +71,7 @@ def run_episode(
     Fills ``trajectory`` if given; ``options`` replays a given drop (see the env's reset options).
     """
     base = env.unwrapped
-    obs, _ = env.reset(seed=seed, options=options)
+    obs, reset_info = env.reset(seed=seed, options=options)
     if trajectory is not None:
         trajectory.add_state(base)
     times: list[float] = []
@@ -95,6 +96,7 @@ def run_episode(
         decision_time_mean_ms=1e3 * float(np.mean(times)),
         decision_time_max_ms=1e3 * float(np.max(times)),
         decision_time_first_ms=1e3 * times[0],
+        goal_kind=reset_info.get("goal_kind"),
     )
 
 

@@ -13,9 +13,11 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 
 from agents.baselines import RandomPolicy, ZeroTorquePolicy
 from agents.shipped import PRETRAINED_BC, PRETRAINED_DAGGER, PRETRAINED_MODEL
+from twinbody_gym.observation import Obs
 
 
 class PolicyLoadError(ValueError):
@@ -34,6 +36,9 @@ class PolicyEntry:
         option: the ``evaluate.py`` option that points it at another file.
         per_env: built anew for every env (the expert plans with the env's physics; the random
             policy starts its generator again), rather than loaded once.
+        obs_size: the observation it was trained on, ``TwinBody-v0``'s (32); ``None``: any. On
+            ``TwinBody-Goal-v0``'s flat observation (35) it is given the first 32 entries, which
+            are that layout (:class:`ObservationPrefix`).
     """
 
     name: str
@@ -41,6 +46,7 @@ class PolicyEntry:
     shipped: Path | None = None
     option: str | None = None
     per_env: bool = False
+    obs_size: int | None = None
 
     @property
     def dest(self) -> str | None:
@@ -98,13 +104,38 @@ def make_expert(env: gym.Env | None, path: Path | None = None, drops: int = 1) -
     return expert
 
 
+class ObservationPrefix:
+    """A policy of ``TwinBody-v0``'s observation (32) flown on a longer one that starts with that
+    layout (``TwinBody-Goal-v0`` through ``FlatGoalObservation``): it sees the first 32 entries,
+    the target's orientation and yaw flag among them, and not the goal's hinge angles."""
+
+    def __init__(self, policy: Any, size: int = Obs.size) -> None:
+        self.policy, self.size = policy, size
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        obs = np.asarray(observation)[..., : self.size]
+        return self.policy.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+
+
+def for_observation(policy: Any, entry: PolicyEntry, env: gym.Env) -> Any:
+    """``policy`` as it can fly ``env``'s observations (see :attr:`PolicyEntry.obs_size`)."""
+    size = env.observation_space.shape[0]
+    if entry.obs_size is None or size == entry.obs_size:
+        return policy
+    if size > entry.obs_size:
+        return ObservationPrefix(policy, entry.obs_size)
+    raise PolicyLoadError(
+        f"the {entry.name} policy takes observations of {entry.obs_size} entries, the env gives {size}"
+    )
+
+
 POLICIES: dict[str, PolicyEntry] = {
     e.name: e
     for e in (
-        PolicyEntry("sac", load_sac, PRETRAINED_MODEL, "--model"),
-        PolicyEntry("dagger", _imitation("dagger"), PRETRAINED_DAGGER, "--dagger-model"),
+        PolicyEntry("sac", load_sac, PRETRAINED_MODEL, "--model", obs_size=Obs.size),
+        PolicyEntry("dagger", _imitation("dagger"), PRETRAINED_DAGGER, "--dagger-model", obs_size=Obs.size),
         PolicyEntry("expert", make_expert, per_env=True),
-        PolicyEntry("bc", _imitation("bc"), PRETRAINED_BC, "--bc-model"),
+        PolicyEntry("bc", _imitation("bc"), PRETRAINED_BC, "--bc-model", obs_size=Obs.size),
         PolicyEntry("zero", lambda env, path, drops=1: ZeroTorquePolicy()),
         # A fresh generator per env: each env's draws are reproducible on their own.
         PolicyEntry("random", lambda env, path, drops=1: RandomPolicy(seed=0), per_env=True),

@@ -15,7 +15,7 @@ import twinbody_gym
 from twinbody_gym.cases import TABLE_I, resolve_target, tilted_drop
 from twinbody_gym.envs import TwinBodyEnv
 from twinbody_gym.observation import Obs
-from twinbody_gym.success import MAX_ORIENTATION_ERROR_DEG, MAX_RATE, landing_success
+from twinbody_gym.success import MAX_HINGE_ERROR_DEG, MAX_ORIENTATION_ERROR_DEG, MAX_RATE, landing_success
 
 
 def run_episode(env: gym.Env, actions, seed=None, options=None):
@@ -303,6 +303,8 @@ def test_success_criterion_thresholds():
     assert not landing_success(0.0, MAX_RATE + 1e-9, None)
     assert landing_success(0.0, MAX_RATE + 5.0, None, released_at_rest=False)
     assert not landing_success(0.0, 0.0, False)
+    assert landing_success(0.0, 0.0, None, hinge_error_deg=MAX_HINGE_ERROR_DEG)
+    assert not landing_success(0.0, 0.0, None, hinge_error_deg=MAX_HINGE_ERROR_DEG + 1e-9)
 
 
 def test_a_failed_reset_leaves_nothing_to_step():

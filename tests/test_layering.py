@@ -46,7 +46,9 @@ def _imports(path: Path) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
             if node.level:
-                base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1] + ([base] if base else []))
+                base = ".".join(
+                    package.split(".")[: len(package.split(".")) - node.level + 1] + ([base] if base else [])
+                )
             for alias in node.names:
                 sub = f"{base}.{alias.name}"
                 out.add(sub if sub in MODULES else base)
@@ -92,7 +94,15 @@ def test_the_package_imports_nothing_above_it(name: str) -> None:
 @pytest.mark.parametrize(
     ("module", "forbidden"),
     [
-        ("twinbody_gym.envs.twinbody_v0", ("twinbody_gym.ocp", "twinbody_gym.library", "twinbody_gym.expert", "twinbody_gym.dynamics", "casadi")),
+        (
+            "twinbody_gym.envs.twinbody_v0",
+            ("twinbody_gym.ocp", "twinbody_gym.library", "twinbody_gym.expert", "twinbody_gym.dynamics", "casadi"),
+        ),
+        (
+            "twinbody_gym.envs.twinbody_goal_v0",
+            ("twinbody_gym.ocp", "twinbody_gym.library", "twinbody_gym.expert", "twinbody_gym.dynamics", "casadi"),
+        ),
+        ("twinbody_gym.goals", ("mujoco", "casadi", "twinbody_gym.envs", "twinbody_gym.ocp")),
         ("twinbody_gym.dynamics", ("mujoco", "twinbody_gym.model", "twinbody_gym.envs")),
         ("twinbody_gym.ocp", ("mujoco", "twinbody_gym.envs", "twinbody_gym.library", "twinbody_gym.expert")),
         ("twinbody_gym.library.plans", ("mujoco", "twinbody_gym.expert")),

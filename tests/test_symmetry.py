@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import pytest
 
 from twinbody_gym import posture
 from twinbody_gym.cases import random_drop
+from twinbody_gym.goals import goal_vector, parse_goal
+from twinbody_gym.ids import GOAL_ENV_ID
 from twinbody_gym.observation import Obs
-from twinbody_gym.symmetry import M, mirror_action, mirror_observation, mirror_posture
+from twinbody_gym.symmetry import M, mirror_action, mirror_goal, mirror_observation, mirror_posture
+from twinbody_gym.wrappers import FlatGoalObservation
 
 
 def test_mirror_posture_is_the_reflected_orientation() -> None:
@@ -50,3 +54,35 @@ def test_a_drop_and_its_mirror_image_fly_mirrored_observations_in_mujoco() -> No
         assert len(a) == len(b) > 20
         assert np.abs(a[:, Obs.theta_R_dot]).max() > 5  # the hinges really moved
         np.testing.assert_allclose(mirror_observation(a), b, atol=1e-8)
+
+
+def test_a_goal_drop_and_its_mirror_image_fly_mirrored_observations_and_goals() -> None:
+    """TwinBody-Goal-v0: the mirror image of a face goal with hinge angles is the mirrored face with
+    mirrored hinge angles, and the flights stay mirror images, goals included."""
+    env = FlatGoalObservation(gym.make(GOAL_ENV_ID))
+    rng = np.random.default_rng(3)
+    drop = random_drop(rng, env.unwrapped.params)
+    theta_R = (np.pi / 2, 0.4)
+    goal = {"face": "side_left", "theta_R": theta_R}
+    mirrored = {"face": "side_right", "theta_R": tuple(mirror_posture([0, 0, 0, *theta_R])[3:])}
+    np.testing.assert_allclose(
+        mirror_goal(goal_vector(parse_goal(goal, env.unwrapped.params))),
+        goal_vector(parse_goal(mirrored, env.unwrapped.params)),
+        atol=1e-15,
+    )
+    actions = rng.uniform(-1, 1, size=(200, 2))
+    flights = []
+    for q, g, sign in ((drop.posture, goal, 1.0), (mirror_posture(drop.posture), mirrored, -1.0)):
+        obs, _ = env.reset(options={"posture": q, "height": drop.height, "goal": g})
+        seen = [obs]
+        for a in actions:
+            obs, _, terminated, _, _ = env.step(a * [1.0, sign])
+            seen.append(obs)
+            if terminated:
+                break
+        flights.append(np.array(seen))
+    a, b = flights
+    assert len(a) == len(b) > 20 and a.shape[1] == Obs.flat_goal_size
+    np.testing.assert_allclose(mirror_observation(a), b, atol=1e-8)
+    with pytest.raises(ValueError, match="32 or 35 entries, got 13"):
+        mirror_observation(np.zeros(13))

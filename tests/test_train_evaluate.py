@@ -25,6 +25,7 @@ from agents import demonstrations
 from agents.evaluation import wilson_interval
 from agents.replay import DemoReplayBuffer, add_to_buffer
 from agents.sac import PRETRAINED_MODEL, FixedDrops, SACConfig, TrainingReward
+from twinbody_gym.goals import GOAL_KINDS
 from twinbody_gym.observation import Obs
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -98,6 +99,21 @@ def test_every_policy_meets_the_same_drops(short_run: Path, tmp_path: Path) -> N
     for x, y in zip(a, b):
         assert x["orientation_error_deg"] == y["orientation_error_deg"]
         assert x["landing_time"] == y["landing_time"]
+
+
+def test_evaluate_on_the_goal_env_reports_by_goal_kind(tmp_path: Path) -> None:
+    """The shipped DAgger (trained on TwinBody-v0's layout) flies the goal env's flat observation."""
+    out = tmp_path / "goal.json"
+    argv = ["--env", "TwinBody-Goal-v0", "--policies", "zero,dagger", "--episodes", "8", "--no-cases", "--no-progress"]
+    assert evaluate.main([*argv, "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    kinds = {d["goal_kind"] for d in report["drops"] if d["policy"] == "zero"}
+    assert kinds <= set(GOAL_KINDS) and len(kinds) >= 2
+    assert set(report["by_goal_kind"]) == kinds
+    for kind, by_policy in report["by_goal_kind"].items():
+        drops = [d for d in report["drops"] if d["policy"] == "dagger" and d["goal_kind"] == kind]
+        assert by_policy["dagger"]["episodes"] == len(drops)
+        assert by_policy["dagger"]["successes"] == sum(d["success"] for d in drops)
 
 
 def test_resume_continues_the_step_count(short_run: Path, tmp_path: Path) -> None:

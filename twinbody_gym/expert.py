@@ -117,11 +117,15 @@ class ExpertPolicy:
 
     # ------------------------------------------------------------------ the SB3-style interface
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """Actions for one observation (32,) or a batch (n, 32); returns ``(actions, state)``.
+        """Actions for one observation or a batch; returns ``(actions, state)``. An observation is
+        ``TwinBody-v0``'s (32,), ``TwinBody-Goal-v0``'s flat one (35,, with the goal's hinge angles)
+        or its ``Dict``; a batch has a leading dimension.
 
         A new drop is recognised by ``episode_start``, and without it by the observation itself:
         the time since release (``-v_z / g``) going back, or a new observation at the same time.
         """
+        if isinstance(observation, dict):  # TwinBody-Goal-v0: the state, then the goal (Obs' order)
+            observation = np.concatenate([observation["observation"], observation["desired_goal"]], axis=-1)
         obs = np.asarray(observation, dtype=float)
         batch = obs.reshape(-1, obs.shape[-1])
         starts = np.zeros(len(batch), dtype=bool) if episode_start is None else np.asarray(episode_start).reshape(-1)
@@ -207,11 +211,13 @@ class ExpertPolicy:
     @staticmethod
     def _target_from_obs(obs: Array) -> Target:
         R_t = obs[Obs.R_target].reshape(3, 3)
+        fixed = len(obs) >= Obs.flat_goal_size and obs[Obs.hinges_fixed] > 0.5
+        theta_R = tuple(obs[Obs.theta_R_target]) if fixed else None
         if obs[Obs.yaw_free] < 0.5:
-            return Target(name="orientation", R=R_t)
+            return Target(name="orientation", R=R_t, theta_R=theta_R)
         n = R_t.T @ np.array([0.0, 0.0, -1.0])  # the body-frame normal that the target puts down
         face = min(FACE_NORMALS, key=lambda f: np.linalg.norm(np.asarray(FACE_NORMALS[f]) - n))
-        return face_target(face)
+        return face_target(face, theta_R)
 
     def _plan(self, obs: Array, t: float, warm_start: list[Array] | None = None) -> Plan:
         x0 = self._state_from_obs(obs)

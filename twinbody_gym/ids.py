@@ -4,5 +4,7 @@
 ENV_ID = "TwinBody-v0"
 #: The paper's Table I cases, by case number.
 CASE_ENV_IDS = {1: "TwinBody-Case1-v0", 2: "TwinBody-Case2-v0"}
-#: Every registered id.
+#: The ids whose observation is a flat vector (Obs).
 ENV_IDS = (ENV_ID, *CASE_ENV_IDS.values())
+#: Random drops, a desired posture drawn per episode; Dict observations (the goal convention).
+GOAL_ENV_ID = "TwinBody-Goal-v0"

@@ -8,7 +8,13 @@ A landing is a success when
 2. for drops released at rest, every body's angular speed and every hinge rate is at most
    :data:`MAX_RATE` (the paper drives all velocities to zero to cut the impact energy; a drop with
    non-zero angular momentum cannot stop rotating, so the rate bound does not apply to it);
-3. for a face target, the first contact with the ground is on the intended face of the L-body.
+3. for a face target, the first contact with the ground is on the intended face of the L-body;
+4. for a target that fixes the hinge angles (the goals of ``TwinBody-Goal-v0`` that do), each
+   hinge angle is within :data:`MAX_HINGE_ERROR_DEG` of its target.
+
+Goal kinds (:mod:`twinbody_gym.goals`) differ only in which rules apply: a face goal has rules
+1-3, a face goal with hinge angles 1-4, an orientation goal (the paper's Ψ) 1-2, an orientation goal
+with hinge angles 1, 2 and 4.
 """
 
 from __future__ import annotations
@@ -22,6 +28,8 @@ if TYPE_CHECKING:
 MAX_ORIENTATION_ERROR_DEG = 10.0
 #: Largest body angular speed or hinge rate at landing that counts as a success (rad/s).
 MAX_RATE = 1.0
+#: Largest hinge angle error at landing that counts as a success, for a target that fixes them (degrees).
+MAX_HINGE_ERROR_DEG = 10.0
 
 
 def landing_success(
@@ -29,6 +37,7 @@ def landing_success(
     max_rate: float,
     first_contact_on_face: bool | None,
     released_at_rest: bool = True,
+    hinge_error_deg: float = 0.0,
 ) -> bool:
     """Whether a landing meets the criterion.
 
@@ -38,8 +47,10 @@ def landing_success(
         first_contact_on_face: for a face target, whether the first contact was on that face of the
             L-body; ``None`` for an orientation target.
         released_at_rest: whether the drop started with zero velocities.
+        hinge_error_deg: the larger hinge angle error to the target (degrees); 0 where the target
+            leaves the hinges free.
     """
-    if orientation_error_deg > MAX_ORIENTATION_ERROR_DEG:
+    if orientation_error_deg > MAX_ORIENTATION_ERROR_DEG or hinge_error_deg > MAX_HINGE_ERROR_DEG:
         return False
     if released_at_rest and max_rate > MAX_RATE:
         return False

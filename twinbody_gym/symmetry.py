@@ -10,7 +10,10 @@ flown with mirrored torques, stay mirror images for the whole fall. In coordinat
 - body angular velocities (axial vectors): ``(ωx, ωy, ωz) → (ωx, -ωy, -ωz)``;
 - hinges: ``θR1``, ``θ̇R1`` and the torque ``τx`` (about ``X_L``) keep their sign; ``θR2``,
   ``θ̇R2`` and ``τy`` (about ``Y_R``) change it;
-- heights, speeds and times stay.
+- heights, speeds and times stay;
+- goals (:mod:`twinbody_gym.goals`): the goal orientation as the body's, the hinge angles as the
+  body's, the flags stay; a face goal's face is mirrored with its normal (``side_left`` and
+  ``side_right`` trade places, the other faces stay).
 
 ``tests/test_symmetry.py`` flies drops and their mirror images in MuJoCo with mirrored actions
 and meets mirrored observations to round-off. The plan library (:mod:`twinbody_gym.library`)
@@ -22,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from twinbody_gym.observation import Obs
+from twinbody_gym.observation import Goal, Obs
 from twinbody_gym.posture import Array
 
 #: The reflection ``x_L → -x_L``.
@@ -42,16 +45,35 @@ def mirror_action(action: Array) -> Array:
 
 
 def mirror_observation(obs: Array) -> Array:
-    """Observations of the ``TwinBody`` envs (one ``(32,)`` or a batch ``(n, 32)``) of the mirror image."""
+    """Observations of the ``TwinBody`` envs of the mirror image: one or a batch ``(n, size)`` of
+    ``TwinBody-v0``'s (32) or of ``TwinBody-Goal-v0``'s flat observation (35)."""
     obs = np.asarray(obs)
+    size = obs.shape[-1]
+    if size not in (Obs.size, Obs.flat_goal_size):
+        raise ValueError(f"an observation has {Obs.size} or {Obs.flat_goal_size} entries, got {size}")
     out = obs.copy()
-    batch = out.reshape(-1, Obs.size)
-    src = obs.reshape(-1, Obs.size)
+    batch = out.reshape(-1, size)
+    src = obs.reshape(-1, size)
     for block in (Obs.R_L, Obs.R_target):
         R = src[:, block].reshape(-1, 3, 3)
         batch[:, block] = (M @ R @ M).reshape(-1, 9)
     for block in (Obs.omega_L, Obs.omega_R):
         batch[:, block] = src[:, block] * _AXIAL
-    for block in (Obs.theta_R, Obs.theta_R_dot):
+    blocks = (
+        (Obs.theta_R, Obs.theta_R_dot, Obs.theta_R_target)
+        if size == Obs.flat_goal_size
+        else (Obs.theta_R, Obs.theta_R_dot)
+    )
+    for block in blocks:
         batch[:, block] = src[:, block] * _HINGE
+    return out
+
+
+def mirror_goal(goal: Array) -> Array:
+    """Goal vectors (:class:`~twinbody_gym.observation.Goal`, one or a batch) of the mirror image."""
+    goal = np.asarray(goal)
+    out = goal.copy()
+    batch, src = out.reshape(-1, Goal.size), goal.reshape(-1, Goal.size)
+    batch[:, Goal.R] = (M @ src[:, Goal.R].reshape(-1, 3, 3) @ M).reshape(-1, 9)
+    batch[:, Goal.theta_R] = src[:, Goal.theta_R] * _HINGE
     return out

@@ -7,9 +7,12 @@ A target is either
   R-body (the R-body folds towards ``+Z_L``), the target of ``TwinBody-v0``; or
 * an **orientation target**: a full L-body orientation ``R_L`` (Table I gives it as ``θL1..3``).
 
+Either kind may also fix the **hinge angles** at landing, ``θR1, θR2`` (Table I's desired postures
+print them; the paper's Ψ, Eq. 29, leaves them free, and so do the targets of ``TwinBody-v0``).
+
 Orientation errors are geodesic angles (radians); for a face target, the angle between the face's
 outward normal and the downward vertical, which is the geodesic angle to the nearest orientation
-that has the face down.
+that has the face down. A hinge error is the larger of the two hinge angles' differences (radians).
 """
 
 from __future__ import annotations
@@ -45,20 +48,36 @@ class Target:
             it is the one with zero yaw; every rotation of it about the vertical meets it too.
         face: for a face target, the name of the L-body face that must touch the ground first;
             ``None`` for an orientation target.
+        theta_R: the hinge angles ``(θR1, θR2)`` at landing (rad), where the target fixes them;
+            ``None``: free.
     """
 
     name: str
     R: Array
     face: str | None = None
+    theta_R: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.theta_R is not None:
+            theta_R = tuple(float(v) for v in np.asarray(self.theta_R, dtype=float).ravel())
+            if len(theta_R) != 2 or not all(np.isfinite(theta_R)):
+                raise ValueError(f"theta_R must be 2 finite hinge angles (rad), got {self.theta_R!r}")
+            object.__setattr__(self, "theta_R", theta_R)
 
     def __eq__(self, other: object) -> bool:
-        """Same name, face and orientation matrix (exactly)."""
+        """Same name, face, hinge angles and orientation matrix (exactly)."""
         if not isinstance(other, Target):
             return NotImplemented
-        return self.name == other.name and self.face == other.face and np.array_equal(self.R, other.R)
+        return (
+            self.name == other.name
+            and self.face == other.face
+            and self.theta_R == other.theta_R
+            and np.array_equal(self.R, other.R)
+        )
 
     def __hash__(self) -> int:
-        return hash((self.name, self.face, (np.asarray(self.R, dtype=float) + 0.0).tobytes()))  # + 0.0: -0.0 == 0.0
+        # + 0.0: -0.0 == 0.0
+        return hash((self.name, self.face, self.theta_R, (np.asarray(self.R, dtype=float) + 0.0).tobytes()))
 
     @property
     def yaw_free(self) -> bool:
@@ -72,6 +91,17 @@ class Target:
             raise ValueError(f"target {self.name!r} is an orientation target and has no face")
         return np.asarray(FACE_NORMALS[self.face])
 
+    @property
+    def fixes_hinges(self) -> bool:
+        """True if the target fixes the hinge angles at landing."""
+        return self.theta_R is not None
+
+    def hinge_error(self, theta_R: ArrayLike) -> float:
+        """The larger of ``|θR1 - θR1*|`` and ``|θR2 - θR2*|`` (rad); 0 if the hinges are free."""
+        if self.theta_R is None:
+            return 0.0
+        return float(np.max(np.abs(np.asarray(theta_R, dtype=float) - self.theta_R)))
+
     def orientation_error(self, R_L: ArrayLike) -> float:
         """Angle (rad) from the L-body orientation ``R_L`` to this target."""
         R_L = np.asarray(R_L, dtype=float)
@@ -80,8 +110,9 @@ class Target:
         return posture.geodesic_angle(R_L, self.R)
 
 
-def face_target(face: str) -> Target:
-    """The yaw-free target that has ``face`` of the L-body down."""
+def face_target(face: str, theta_R: ArrayLike | None = None) -> Target:
+    """The yaw-free target that has ``face`` of the L-body down (with the hinge angles ``theta_R``,
+    rad, where given)."""
     if face not in FACE_NORMALS:
         raise ValueError(f"unknown face {face!r}; known faces: {sorted(FACE_NORMALS)}")
     n = np.asarray(FACE_NORMALS[face])
@@ -92,12 +123,14 @@ def face_target(face: str) -> Target:
         R = np.eye(3) if np.dot(n, _DOWN) > 0 else posture.rot_x(np.pi)
     else:
         R = posture.rotation_from_vector(axis / s * posture.direction_angle(n, _DOWN))
-    return Target(name=face, R=R, face=face)
+    return Target(name=face, R=R, face=face, theta_R=None if theta_R is None else tuple(np.asarray(theta_R, float)))
 
 
-def orientation_target(theta_L: ArrayLike, name: str = "orientation") -> Target:
-    """A full-orientation target from the paper's angles ``θL1..3`` (rad)."""
+def orientation_target(theta_L: ArrayLike, name: str = "orientation", theta_R: ArrayLike | None = None) -> Target:
+    """A full-orientation target from the paper's angles ``θL1..3`` (rad), with the hinge angles
+    ``theta_R`` (rad) where given."""
     theta_L = np.asarray(theta_L, dtype=float)
     if theta_L.shape != (3,) or not np.all(np.isfinite(theta_L)):
         raise ValueError(f"an orientation target needs 3 finite angles θL1..3 (rad), got {theta_L!r}")
-    return Target(name=name, R=posture.euler123_to_matrix(theta_L))
+    hinges = None if theta_R is None else tuple(np.asarray(theta_R, float))
+    return Target(name=name, R=posture.euler123_to_matrix(theta_L), theta_R=hinges)

@@ -80,7 +80,8 @@ class TwinBodyEnv(gym.Env):
       by default ``K = I / (tau_max² · 1 s)``, so full torque on both motors through a 0.55 s fall
       costs 1.1.
     - ``reward_posture`` (landing step only) ``= -orientation_weight · e - velocity_weight · |ω|``:
-      ``e`` the orientation error to the target (rad), ``|ω|`` the norm of
+      ``e`` the orientation error to the target (rad; plus the larger hinge angle error for a
+      target that fixes the hinges, as the goals of ``TwinBody-Goal-v0`` can), ``|ω|`` the norm of
       ``[ω_L, ω_R, θ̇R1, θ̇R2]`` (rad/s).
 
     Both components, the torque energy in SI (``torque_energy``, N²·m²·s) and its running total are
@@ -107,7 +108,7 @@ class TwinBodyEnv(gym.Env):
       is registered: ``gym.make(..., max_episode_steps=n)`` still adds one.)
 
     On the landing step ``info`` holds ``is_success`` (:func:`twinbody_gym.success.landing_success`),
-    ``orientation_error_deg``, ``omega_L`` and ``omega_R`` (angular speeds, rad/s), ``theta_R_dot``
+    ``orientation_error_deg``, ``hinge_error_deg`` (0 unless the target fixes the hinges), ``omega_L`` and ``omega_R`` (angular speeds, rad/s), ``theta_R_dot``
     (rad/s), ``max_rate`` (rad/s), ``landing_time`` (s), ``contact_body`` (``"L"`` or ``"R"``),
     ``contact_faces`` (names of the faces that the first contact lies on), ``contact_feature``
     (``"face"``, ``"edge"`` or ``"corner"``: vertices within ``contact_tolerance`` of the lowest) and
@@ -138,6 +139,8 @@ class TwinBodyEnv(gym.Env):
 
     ## Version History
 
+    - v0 (0.8.0): ``info["hinge_error_deg"]`` on the landing step (always 0: the targets of v0
+      leave the hinges free). Results unchanged.
     - v0 (0.4.0): truncation after ``max_flight_time`` seconds by the env itself (was 300 steps of
       a registered ``TimeLimit``, wrong at other control rates); ``info["first_contact_on_face"]``;
       a failed ``reset()`` cannot be stepped; ``height_range`` must start above the device's reach;
@@ -346,6 +349,7 @@ class TwinBodyEnv(gym.Env):
     def _landing_info(self, obs: NDArray[np.float64]) -> dict[str, Any]:
         omega_L, omega_R, theta_R_dot = obs[Obs.omega_L], obs[Obs.omega_R], obs[Obs.theta_R_dot]
         error = self.target.orientation_error(obs[Obs.R_L].reshape(3, 3))
+        hinge_error = self.target.hinge_error(obs[Obs.theta_R])  # 0: the targets of v0 leave the hinges free
         body, faces, feature = self._ground.contact_features()
         on_face = first_contact_on_face(self.target, body, faces)
         rates = np.r_[omega_L, omega_R, theta_R_dot]
@@ -353,9 +357,11 @@ class TwinBodyEnv(gym.Env):
         error_deg = math.degrees(error)
         assert self.drop is not None
         return {
-            "reward_posture": -self.orientation_weight * error - self.velocity_weight * float(np.linalg.norm(rates)),
-            "is_success": landing_success(error_deg, max_rate, on_face, self.drop.at_rest),
+            "reward_posture": -self.orientation_weight * (error + hinge_error)
+            - self.velocity_weight * float(np.linalg.norm(rates)),
+            "is_success": landing_success(error_deg, max_rate, on_face, self.drop.at_rest, math.degrees(hinge_error)),
             "orientation_error_deg": error_deg,
+            "hinge_error_deg": math.degrees(hinge_error),
             "omega_L": float(np.linalg.norm(omega_L)),
             "omega_R": float(np.linalg.norm(omega_R)),
             "theta_R_dot": theta_R_dot.copy(),

@@ -196,7 +196,8 @@ class PlanLibrary:
 
     # ------------------------------------------------------------------ warm starts
     def applies_to(self, drop: Drop) -> bool:
-        return drop.at_rest and drop.target.yaw_free and drop.target.face == self.header["target"]
+        target = drop.target  # a library holds face targets that leave the hinges free
+        return drop.at_rest and target.yaw_free and not target.fixes_hinges and target.face == self.header["target"]
 
     def neighbours(self, drop: Drop, k: int | None = None) -> list[Neighbour]:
         """The ``k`` solved entries nearest to ``drop`` (and to its mirror image, where it applies)."""

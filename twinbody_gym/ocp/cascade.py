@@ -70,6 +70,11 @@ class DropProblem:
         t = self.target
         return np.r_[t.face_normal, 0.0] if t.yaw_free else posture.matrix_to_quat(t.R)
 
+    @property
+    def hinge_tgt(self) -> Array:
+        """The NLP's hinge-angle parameter (zeros, unused, where the target leaves the hinges free)."""
+        return np.zeros(2) if self.target.theta_R is None else np.asarray(self.target.theta_R)
+
     def rest(self) -> Guess:
         return guesses.rest(self.x0, self.n)
 

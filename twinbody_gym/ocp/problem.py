@@ -31,7 +31,7 @@ from twinbody_gym import posture
 from twinbody_gym.cases import Drop
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.posture import Array
-from twinbody_gym.success import MAX_ORIENTATION_ERROR_DEG, MAX_RATE, landing_success
+from twinbody_gym.success import MAX_HINGE_ERROR_DEG, MAX_ORIENTATION_ERROR_DEG, MAX_RATE, landing_success
 from twinbody_gym.targets import Target
 
 #: Table III, diag(1/K) for Case 1 and Case 2 (non-dimensional torque levels).
@@ -106,7 +106,9 @@ class TerminalSet:
       most ``max_rate``. A landing needs no more, and the set is far larger than a point.
 
     For a face target both kinds also ask that every R-body vertex is at least ``clearance`` above
-    the L-body's lowest point, in the world frame: the L-body's face touches the ground first.
+    the L-body's lowest point, in the world frame: the L-body's face touches the ground first. For a
+    target that fixes the hinge angles, ``"exact"`` asks for them exactly and ``"criterion"`` within
+    :attr:`max_hinge_error_deg`.
 
     Attributes:
         kind: ``"exact"`` or ``"criterion"``.
@@ -129,6 +131,12 @@ class TerminalSet:
             raise ValueError(f"max_rate must be in (0, {MAX_RATE}] rad/s, got {self.max_rate!r}")
         if not (math.isfinite(self.clearance) and self.clearance >= 0):
             raise ValueError(f"clearance must be a finite number >= 0 (m), got {self.clearance!r}")
+
+    @property
+    def max_hinge_error_deg(self) -> float:
+        """Largest hinge angle error (degrees), kind ``"criterion"``: the orientation margin's share
+        of its criterion, applied to the hinge criterion."""
+        return self.max_error_deg * MAX_HINGE_ERROR_DEG / MAX_ORIENTATION_ERROR_DEG
 
     @classmethod
     def exact(cls, clearance: float = EXACT_CLEARANCE) -> TerminalSet:
@@ -169,6 +177,7 @@ class Solution:
         x: analytic-model states at the nodes, shape (N+1, 11).
         tau: torques on each interval (N·m), shape (N, 2).
         orientation_error_deg: final orientation error to the target (degrees).
+        hinge_error_deg: final hinge angle error to the target (degrees; 0 where it leaves them free).
         max_final_rate: largest final ``|ω_L|``, ``|ω_R|``, ``|θ̇R1|``, ``|θ̇R2|`` (rad/s), as the
             success criterion measures it.
         clearance: final height (m) of the R-body's lowest vertex above the L-body's lowest point
@@ -197,6 +206,7 @@ class Solution:
     energy: float
     cost: float
     solve_time: float = 0.0
+    hinge_error_deg: float = 0.0
     iterations: int = 0
     message: str = ""
     terminal: TerminalSet = field(default_factory=TerminalSet)
@@ -217,15 +227,18 @@ class Solution:
     @property
     def residual(self) -> float:
         """How far the plan ends from the terminal set: the largest excess of the orientation error
-        (rad), of the rates (rad/s) and of the clearance shortfall (m per body length)."""
+        (rad), of the hinge error (rad), of the rates (rad/s) and of the clearance shortfall (m per
+        body length)."""
         ts = self.terminal
         error, rate = math.radians(self.orientation_error_deg), self.max_final_rate
+        hinge = math.radians(self.hinge_error_deg)
         if ts.kind == "criterion":
             error, rate = error - math.radians(ts.max_error_deg), rate - ts.max_rate
+            hinge -= math.radians(ts.max_hinge_error_deg)
         if not self.zero_momentum:  # it cannot stop turning: no rate bound
             rate = 0.0
         shortfall = 0.0 if math.isnan(self.clearance) else (ts.clearance - self.clearance) / LENGTH_SCALE
-        value = max(error, rate, shortfall, 0.0)
+        value = max(error, hinge, rate, shortfall, 0.0)
         return value if math.isfinite(value) else math.inf
 
     @property
@@ -233,7 +246,9 @@ class Solution:
         """Whether the plan's final state meets the success criterion in the analytic model (the
         posture frozen from the horizon to touchdown)."""
         on_face = None if math.isnan(self.clearance) else self.clearance > 0
-        return landing_success(self.orientation_error_deg, self.max_final_rate, on_face, self.zero_momentum)
+        return landing_success(
+            self.orientation_error_deg, self.max_final_rate, on_face, self.zero_momentum, self.hinge_error_deg
+        )
 
     def posture_history(self) -> tuple[Array, Array]:
         """``q`` (rad) and ``q̇`` (rad/s) at the nodes, in the paper's coordinates (for plots)."""

@@ -212,12 +212,14 @@ class LandingOCP:
         spent = sum(a[2] for a in p.attempts)
         if budgeted and self.iteration_budget is not None and spent >= self.iteration_budget:
             raise BudgetSpentError
-        nlp = self.transcription.nlp(p.n, p.target.yaw_free, soft, p.at_rest, p.zero_momentum, p.terminal)
+        t = p.target
+        nlp = self.transcription.nlp(p.n, t.yaw_free, soft, p.at_rest, p.zero_momentum, p.terminal, t.fixes_hinges)
         opti = nlp.opti
         opti.set_value(nlp.rho, self.soft_weight if rho is None else rho)
         opti.set_value(nlp.x0, p.x0)
         opti.set_value(nlp.dts, p.dts)
         opti.set_value(nlp.tgt, p.tgt)
+        opti.set_value(nlp.hinge_tgt, p.hinge_tgt)
         opti.set_initial(nlp.X, guess[0].T)
         opti.set_initial(nlp.U, guess[1].T)
         try:
@@ -239,13 +241,14 @@ class LandingOCP:
 
     def _result(self, X: Array, U: Array, p: DropProblem, cost: float, stage: str, message: str) -> Solution:
         tau = np.clip(U, -1.0, 1.0) * self.params.tau_max
-        error, max_rate, clearance = self.final_state_measures(X[-1], p.target)
+        error, max_rate, clearance, hinge_error = self.final_state_measures(X[-1], p.target)
         return Solution(
             status="infeasible",
             t=np.r_[0.0, np.cumsum(p.dts)],
             x=X,
             tau=tau,
             orientation_error_deg=math.degrees(error),
+            hinge_error_deg=math.degrees(hinge_error),
             max_final_rate=max_rate,
             clearance=clearance,
             energy=float(np.sum(np.sum(tau**2, axis=1) * p.dts)),
@@ -257,16 +260,17 @@ class LandingOCP:
             drop=p.drop,
         )
 
-    def final_state_measures(self, x: Array, target: Target) -> tuple[float, float, float]:
-        """Orientation error (rad), largest rate as the success criterion measures it (rad/s) and
-        clearance (m, ``nan`` for an orientation target) of a model state ``x`` (11)."""
+    def final_state_measures(self, x: Array, target: Target) -> tuple[float, float, float, float]:
+        """Orientation error (rad), largest rate as the success criterion measures it (rad/s),
+        clearance (m, ``nan`` for an orientation target) and hinge error (rad, 0 where the target
+        leaves the hinges free) of a model state ``x`` (11)."""
         if not (np.all(np.isfinite(x)) and np.linalg.norm(x[0:4]) > 0):
-            return math.nan, math.nan, math.nan
+            return math.nan, math.nan, math.nan, math.nan
         error = target.orientation_error(posture.quat_to_matrix(x[0:4]))
         omega_R = posture.body_R_rates(x[4:6], x[6:9], x[9:11])
         max_rate = max(float(np.linalg.norm(x[6:9])), float(np.linalg.norm(omega_R)), float(np.abs(x[9:11]).max()))
         clearance = (
             float(np.min(np.asarray(self.dynamics.clearance(x[0:4], x[4:6], 0.0)))) if target.yaw_free else math.nan
         )
-        return error, max_rate, clearance
+        return error, max_rate, clearance, target.hinge_error(x[4:6])
 

@@ -46,6 +46,7 @@ class NLP:
     x0: ca.MX  # initial state (parameter)
     dts: ca.MX  # interval lengths (parameter)
     tgt: ca.MX  # target quaternion, or the face normal (first 3) for a face target (parameter)
+    hinge_tgt: ca.MX  # target hinge angles, where the target fixes them (parameter, 2)
     rho: ca.MX  # weight of the penalty in the soft problem (parameter)
     cost: ca.MX
 
@@ -68,9 +69,19 @@ class Transcription:
         self.dynamics = TwinBodyDynamics(params, rk4_substeps=1)
 
     @lru_cache(maxsize=64)  # noqa: B019  (one NLP per horizon length and problem kind, reused)
-    def nlp(self, n: int, yaw_free: bool, soft: bool, at_rest: bool, zero_momentum: bool, terminal: TerminalSet) -> NLP:
+    def nlp(
+        self,
+        n: int,
+        yaw_free: bool,
+        soft: bool,
+        at_rest: bool,
+        zero_momentum: bool,
+        terminal: TerminalSet,
+        hinges: bool = False,
+    ) -> NLP:
         """The NLP of ``n`` intervals: face (``yaw_free``) or orientation target, soft or hard,
-        reduced model (``at_rest``) or full, with or without the final rate bound (``zero_momentum``)."""
+        reduced model (``at_rest``) or full, with or without the final rate bound (``zero_momentum``),
+        with the hinge angles free or fixed (``hinges``: the parameter ``hinge_tgt``)."""
         nx, step = (NZ, self.dynamics.step_zero_momentum) if at_rest else (NX, self.dynamics.step)
         if self.jit:
             step = self.compiled(step)
@@ -80,6 +91,7 @@ class Transcription:
         x0 = opti.parameter(nx)
         dts = opti.parameter(n)
         tgt = opti.parameter(4)
+        hinge_tgt = opti.parameter(2)
         p = self.params
         opti.subject_to(X[:, 0] == x0)
         # One mapped call of the RK4 step over all intervals: CasADi differentiates the step once
@@ -113,6 +125,9 @@ class Transcription:
         # With angular momentum the device cannot stop turning: no bound on the final rates then.
         rates = ca.vertcat(rates_L, rates_hinge) if zero_momentum else ca.DM.zeros(0)
         penalty = misalignment + ca.sumsqr(rates)
+        hinge_miss = xf[4:6] - hinge_tgt
+        if hinges:
+            penalty += ca.sumsqr(hinge_miss)
         if yaw_free:
             # The L-body's face touches first: every R-body vertex above the L-body's lowest point.
             clearance = self.dynamics.clearance(xf[0:4], xf[4:6], CLEARANCE_SMOOTHING)
@@ -125,11 +140,16 @@ class Transcription:
                 # At zero momentum ω_L = A(θR) θ̇R: θ̇R = 0 stops the L-body too, and asking for both
                 # would make the constraints linearly dependent (IPOPT then stalls).
                 opti.subject_to(ca.vertcat(psi, rates_hinge if zero_momentum else rates) == 0)
+                if hinges:
+                    opti.subject_to(hinge_miss == 0)
                 if yaw_free:
                     opti.subject_to(down[2] <= 0)
             else:
                 e = math.radians(terminal.max_error_deg)
                 opti.subject_to(misalignment <= (1 - math.cos(e) if yaw_free else math.sin(e / 2) ** 2))
+                if hinges:
+                    bound = math.radians(terminal.max_hinge_error_deg)
+                    opti.subject_to(opti.bounded(-bound, hinge_miss, bound))
                 if zero_momentum:
                     r2 = terminal.max_rate**2
                     opti.subject_to(opti.bounded(-terminal.max_rate, rates_hinge, terminal.max_rate))
@@ -151,7 +171,7 @@ class Transcription:
                 "sb": "yes",
             },
         )
-        return NLP(opti, X, U, x0, dts, tgt, rho, cost)
+        return NLP(opti, X, U, x0, dts, tgt, hinge_tgt, rho, cost)
 
     def _omega_L(self, theta_R: ca.MX, theta_R_dot: ca.MX, m: int) -> ca.MX:
         """``ω_L = A(θR) θ̇R`` (3×m) for m columns of hinge angles and rates."""
