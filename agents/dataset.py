@@ -3,7 +3,11 @@
 Each episode is the expert (:class:`~twinbody_gym.expert.ExpertPolicy`, default plan library) flying
 one solved drop of the plan library in ``TwinBody-v0``: ``env.reset(seed=s)`` with ``s`` a library
 seed (:data:`twinbody_gym.library.LIBRARY_SEED_BASE` and up), so no episode is an evaluation drop;
-each starts from its own library plan, so the episodes cost a fraction of a second each. Stored
+each starts from its own library plan, so the episodes cost a fraction of a second each. With
+``--env TwinBody-Goal-v0`` the episodes are that env's ``reset(seed=s)``, ``s`` from
+:data:`twinbody_gym.seeds.GOAL_DATA_SEED` on (each seed draws its goal and its drop), landed or not,
+each planned anew (seconds each: no plan library holds the goals); observations are the env's
+``Dict``, as Minari stores them, and the infos add ``hinge_error_deg``. Stored
 per step: observations, actions, the env's own rewards, terminations, truncations, and the infos
 that matter (``is_success``, ``orientation_error_deg`` (NaN before touchdown), ``torque_energy``,
 ``max_rate`` (NaN before touchdown)); per episode its seed, so ``env.reset(seed=episode.id...)``
@@ -12,6 +16,7 @@ process), author, description, code permalink, the algorithm, and the physical p
 OCP settings the expert planned with.
 
     python -m agents.dataset build [--episodes 2000] [--id twinbody/TwinBody-v0/expert-v0] [--workers N]
+    python -m agents.dataset build --env TwinBody-Goal-v0 --episodes 200   # twinbody/TwinBody-Goal-v0/expert-v0
     python -m agents.dataset info [--id ...]
 
 Written atomically: the dataset is made under a temporary root beside Minari's and moved into place
@@ -33,26 +38,39 @@ import numpy as np
 
 import twinbody_gym
 from twinbody_gym.expert import process_expert
-from twinbody_gym.ids import ENV_ID
+from twinbody_gym.ids import ENV_ID, GOAL_ENV_ID
 from twinbody_gym.library import LIBRARY_SEED_BASE, PlanLibrary
 from twinbody_gym.ocp import JIT_MIN_SOLVES
 from twinbody_gym.parallel import Backend, BackendError, add_backend_arguments, backend_from_args, map_chunks
 from twinbody_gym.rollout import rollout
+from twinbody_gym.seeds import GOAL_DATA_SEED
 
-DATASET_ID = "twinbody/TwinBody-v0/expert-v0"
+#: The dataset of each env, by env id.
+DATASET_IDS = {ENV_ID: "twinbody/TwinBody-v0/expert-v0", GOAL_ENV_ID: "twinbody/TwinBody-Goal-v0/expert-v0"}
+DATASET_ID = DATASET_IDS[ENV_ID]
 CODE_PERMALINK = "https://github.com/twinbody-gym/twinbody_gym/blob/main/agents/dataset.py"
 INFO_KEYS = ("is_success", "orientation_error_deg", "torque_energy", "max_rate")
+#: The goal env's infos add the hinge error (degrees; 0 where the goal leaves the hinges free).
+GOAL_INFO_KEYS = (*INFO_KEYS, "hinge_error_deg")
 
 
-def _episodes(jit: bool, seeds: list[int]) -> list[dict[str, Any]]:
-    """The expert on the drops ``seeds`` of TwinBody-v0, one dict of arrays per episode."""
-    env = gym.make(ENV_ID)
+def _stack(observations: list[Any]) -> Any:
+    """Observations of an episode as Minari stores them: an array, or a dict of arrays for a ``Dict``."""
+    if isinstance(observations[0], dict):
+        return {k: np.asarray([o[k] for o in observations]) for k in observations[0]}
+    return np.asarray(observations)
+
+
+def _episodes(env_id: str, jit: bool, seeds: list[int]) -> list[dict[str, Any]]:
+    """The expert on the drops ``seeds`` of ``env_id``, one dict of arrays per episode."""
+    env = gym.make(env_id)
     expert = process_expert(env, jit)
+    keys = GOAL_INFO_KEYS if env_id == GOAL_ENV_ID else INFO_KEYS
     out = []
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
         observations, actions, rewards, terms, truncs = [obs], [], [], [], []
-        infos: dict[str, list] = {k: [False if k == "is_success" else np.nan] for k in INFO_KEYS}  # reset's info
+        infos: dict[str, list] = {k: [False if k == "is_success" else np.nan] for k in keys}  # reset's info
         infos["torque_energy"][0] = 0.0
         for step in rollout(env, expert, obs=obs):
             observations.append(step.next_obs)
@@ -60,12 +78,12 @@ def _episodes(jit: bool, seeds: list[int]) -> list[dict[str, Any]]:
             rewards.append(step.reward)
             terms.append(step.terminated)
             truncs.append(step.truncated)
-            for k in INFO_KEYS:
+            for k in keys:
                 infos[k].append(step.info.get(k, np.nan))
         out.append(
             {
                 "seed": seed,
-                "observations": np.asarray(observations),
+                "observations": _stack(observations),
                 "actions": np.asarray(actions, dtype=np.float32),
                 "rewards": np.asarray(rewards),
                 "terminations": np.asarray(terms),
@@ -76,18 +94,28 @@ def _episodes(jit: bool, seeds: list[int]) -> list[dict[str, Any]]:
     return out
 
 
-def _metadata(env: gym.Env, episodes: int) -> tuple[dict[str, Any], dict[str, str]]:
+def _metadata(env: gym.Env, env_id: str, episodes: int) -> tuple[dict[str, Any], dict[str, str]]:
     """Minari's own metadata fields, and this project's (stored beside them as JSON strings)."""
     base = env.unwrapped
+    if env_id == GOAL_ENV_ID:
+        drops = (
+            f"episodes env.reset(seed=s), s = {GOAL_DATA_SEED} + i (each draws its goal and drop; disjoint from "
+            "every evaluation drop), landed or not; Dict observations (observation, achieved_goal, desired_goal)"
+        )
+    else:
+        drops = (
+            f"drops env.reset(seed=s), s = {LIBRARY_SEED_BASE} + i (the plan library's solved drops, disjoint "
+            "from every evaluation drop)"
+        )
+    keys = GOAL_INFO_KEYS if env_id == GOAL_ENV_ID else INFO_KEYS
     standard = {
         "algorithm_name": "optimal control (direct multiple shooting, IPOPT) + TVLQR, warm-started from a plan library",
         "author": {"twinbody_gym developers"},
         "code_permalink": CODE_PERMALINK,
         "description": (
             f"{episodes} landings of the optimal-control expert of twinbody_gym {twinbody_gym.__version__} in "
-            f"{ENV_ID}: drops env.reset(seed=s), s = {LIBRARY_SEED_BASE} + i (the plan library's solved drops, "
-            "disjoint from every evaluation drop); observations, actions, the env's rewards, terminations "
-            "and infos (is_success, orientation_error_deg, torque_energy, max_rate)."
+            f"{env_id}: {drops}; observations, actions, the env's rewards, terminations and infos "
+            f"({', '.join(keys)})."
         ),
         "requirements": [f"twinbody-gym=={twinbody_gym.__version__}"],
     }
@@ -106,9 +134,11 @@ def build(
     progress: bool = True,
     overwrite: bool = False,
     backend: Backend | None = None,
+    env_id: str = ENV_ID,
 ):
-    """Fly the expert on the first ``episodes`` library drops (on ``backend``, default ``workers``
-    local processes) and write the dataset."""
+    """Fly the expert on the first ``episodes`` library drops of ``TwinBody-v0`` (or the first
+    ``episodes`` seeds of ``TwinBody-Goal-v0`` from :data:`GOAL_DATA_SEED`) on ``backend`` (default
+    ``workers`` local processes) and write the dataset."""
     import minari
     from minari.data_collector import EpisodeBuffer
     from minari.storage import get_dataset_path
@@ -116,14 +146,19 @@ def build(
     final = get_dataset_path(dataset_id)
     if final.exists() and not overwrite:
         raise FileExistsError(f"dataset {dataset_id} exists at {final}; pass --overwrite to replace it")
-    env = gym.make(ENV_ID)
-    library = PlanLibrary.default(env.unwrapped.params, env.unwrapped.dt, "back")
-    if library is None:
-        raise ValueError("the default plan library is missing or does not fit TwinBody-v0")
-    seeds = library.solved_seeds()[:episodes]
-    if len(seeds) < episodes:
-        raise ValueError(f"the default plan library has {len(seeds)} solved drops, fewer than {episodes}")
-    work = functools.partial(_episodes, len(seeds) >= JIT_MIN_SOLVES)
+    if env_id not in DATASET_IDS:
+        raise ValueError(f"no expert dataset for env {env_id!r}; choose from {', '.join(DATASET_IDS)}")
+    env = gym.make(env_id)
+    if env_id == GOAL_ENV_ID:
+        seeds = list(range(GOAL_DATA_SEED, GOAL_DATA_SEED + episodes))
+    else:
+        library = PlanLibrary.default(env.unwrapped.params, env.unwrapped.dt, "back")
+        if library is None:
+            raise ValueError("the default plan library is missing or does not fit TwinBody-v0")
+        seeds = library.solved_seeds()[:episodes]
+        if len(seeds) < episodes:
+            raise ValueError(f"the default plan library has {len(seeds)} solved drops, fewer than {episodes}")
+    work = functools.partial(_episodes, env_id, len(seeds) >= JIT_MIN_SOLVES)
     data = map_chunks(work, seeds, workers, chunk=10, desc="expert episodes", unit="episode", progress=progress,
                       backend=backend)  # fmt: skip
     buffers = [
@@ -144,9 +179,9 @@ def build(
     previous = os.environ.get("MINARI_DATASETS_PATH")
     os.environ["MINARI_DATASETS_PATH"] = str(tmp_root)
     try:
-        standard, ours = _metadata(env, len(buffers))
+        standard, ours = _metadata(env, env_id, len(buffers))
         dataset = minari.create_dataset_from_buffers(
-            dataset_id, buffers, env=env, eval_env=ENV_ID, data_format="hdf5", **standard
+            dataset_id, buffers, env=env, eval_env=env_id, data_format="hdf5", **standard
         )
         dataset.storage.update_metadata(ours)
     finally:
@@ -194,7 +229,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="The expert's flights as a Minari dataset.")
     sub = parser.add_subparsers(dest="command", required=True)
     b = sub.add_parser("build")
-    b.add_argument("--id", default=DATASET_ID)
+    b.add_argument("--env", default=ENV_ID, help=f"whose episodes: {' or '.join(DATASET_IDS)} (default {ENV_ID})")
+    b.add_argument("--id", default=None, help=f"dataset id (default: the env's, {', '.join(DATASET_IDS.values())})")
     b.add_argument("--episodes", type=int, default=2000, help="solved library drops to fly (default 2000)")
     add_backend_arguments(b)
     b.add_argument("--overwrite", action="store_true")
@@ -204,8 +240,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.command == "build":
+            if args.env not in DATASET_IDS:
+                raise ValueError(f"no expert dataset for env {args.env!r}; choose from {', '.join(DATASET_IDS)}")
+            args.id = args.id or DATASET_IDS[args.env]
             backend = backend_from_args(args, items=args.episodes)
-            dataset = build(args.id, args.episodes, progress=args.progress, overwrite=args.overwrite, backend=backend)
+            dataset = build(args.id, args.episodes, progress=args.progress, overwrite=args.overwrite, backend=backend,
+                            env_id=args.env)  # fmt: skip
         else:
             dataset = load(args.id)
     except (ValueError, FileExistsError, BackendError) as err:

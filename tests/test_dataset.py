@@ -53,7 +53,9 @@ print(json.dumps({{"seed": seed, "err": max(err), "term": bool(term), "steps": l
     assert out.returncode == 0, out.stderr[-2000:]
     r = json.loads(out.stdout.strip().splitlines()[-1])
     library = PlanLibrary.load(DEFAULT_LIBRARY)
-    assert r["seed"] == library.solved_seeds()[0] >= LIBRARY_SEED_BASE and r["episodes"] == 3  # the first solved library drop
+    assert (
+        r["seed"] == library.solved_seeds()[0] >= LIBRARY_SEED_BASE and r["episodes"] == 3
+    )  # the first solved library drop
     assert r["err"] < 1e-9 and r["term"] and r["success"] == r["stored"]
     assert r["author"] and "optimal control" in r["algo"] and r["permalink"].startswith("https://")
     assert r["params"] == gym.make("TwinBody-v0").unwrapped.params.tau_max
@@ -87,3 +89,24 @@ def test_behaviour_cloning_fits_the_expert_and_round_trips(datasets_root, monkey
     (tmp_path / "junk.pt").write_bytes(b"not a model")
     with pytest.raises(ValueError, match=r"junk\.pt is unreadable"):
         BCPolicy.load(tmp_path / "junk.pt")
+
+
+def test_the_goal_envs_dataset_stores_dict_observations_that_replay(tmp_path, monkeypatch):
+    from twinbody_gym.ids import GOAL_ENV_ID
+    from twinbody_gym.seeds import GOAL_DATA_SEED
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    dataset = ds.build("twinbody/TwinBody-Goal-v0/test-v0", episodes=1, workers=1, progress=False, env_id=GOAL_ENV_ID)
+    assert dataset.total_episodes == 1 and dataset.observation_space == gym.make(GOAL_ENV_ID).observation_space
+    env = dataset.recover_environment()
+    for i, episode in enumerate(dataset.iterate_episodes()):
+        assert set(episode.observations) == {"observation", "achieved_goal", "desired_goal"}
+        assert set(ds.GOAL_INFO_KEYS) <= set(episode.infos)
+        obs, _ = env.reset(seed=GOAL_DATA_SEED + i)  # the seed draws the goal and the drop again
+        np.testing.assert_array_equal(obs["desired_goal"], episode.observations["desired_goal"][0])
+        for action in episode.actions:
+            obs, _, terminated, _, info = env.step(action)
+        np.testing.assert_allclose(obs["observation"], episode.observations["observation"][-1], atol=1e-12)
+        assert terminated and info["is_success"] == bool(episode.infos["is_success"][-1])
+    with pytest.raises(ValueError, match="no expert dataset for env 'TwinBody-Case1-v0'"):
+        ds.build("twinbody/x/y-v0", episodes=1, env_id="TwinBody-Case1-v0")
