@@ -12,6 +12,8 @@ measurement behind the goal distribution's documentation. Each finished drop goe
 
     python bench/goal_kinds.py --kinds orientation,orientation_hinge --orientation-max-tilt 60 \
         --json bench/results/goal_kinds_tilt60.json
+    python bench/goal_kinds.py --replot bench/results/goal_kinds.json bench/results/goal_kinds_tilt60.json \
+        --plot docs/goal_kinds.png
 
 Last line: ``expert_goal_landings_vs_face: X``, the landings over all kinds over those of the face
 kind (``TwinBody-v0``'s kind of goal), in the same run (without the face kind:
@@ -94,7 +96,39 @@ def _summary(records: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def main() -> int:
+def plot(summaries: list[dict[str, Any]], path: Path) -> None:
+    """Landings by goal (face and hinge posture) of each kind, one panel a kind, from the summaries."""
+    from twinbody_gym.plotting import pyplot
+
+    panels = [(k, s) for s in summaries for k in s["by_kind"]]
+    bars = [sum(g.startswith(k + ":") for g in s["by_goal"]) for k, s in panels]
+    plt = pyplot()
+    fig, axes = plt.subplots(
+        len(panels), 1, figsize=(7, 0.75 * len(panels) + 0.2 * sum(bars)), squeeze=False,
+        gridspec_kw={"height_ratios": [b + 2 for b in bars]},
+    )  # fmt: skip
+    for ax, (kind, s) in zip(axes[:, 0], panels):
+        goals = {g.split(":", 1)[1]: v for g, v in s["by_goal"].items() if g.startswith(kind + ":")}
+        names = sorted(goals)
+        landed = [goals[g]["landed"] for g in names]
+        missed = [goals[g]["drops"] - goals[g]["landed"] for g in names]
+        ax.barh(names, landed, color="tab:green", label="landed")
+        ax.barh(names, missed, left=landed, color="tab:gray", alpha=0.5, label="not landed")
+        k = s["by_kind"][kind]
+        release = "anywhere" if s.get("orientation_max_tilt_deg", 180) >= 180 or kind.startswith("face") else (
+            f"within {s['orientation_max_tilt_deg']:g}°"
+        )  # fmt: skip
+        ax.set_title(f"{kind} (release {release}): {k['landed']}/{k['drops']} landed by the expert", fontsize=9)
+        ax.tick_params(labelsize=7)
+        ax.set_xlabel("episodes", fontsize=8)
+    axes[0, 0].legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--drops", type=int, default=25, help="episodes per goal kind")
     parser.add_argument("--kinds", default=",".join(GOAL_KINDS), help="goal kinds, comma-separated")
@@ -102,9 +136,23 @@ def main() -> int:
         "--orientation-max-tilt", type=float, default=math.degrees(DEFAULT_ORIENTATION_MAX_TILT),
         help="the env's orientation_max_tilt (degrees)",
     )  # fmt: skip
-    parser.add_argument("--json", type=Path, required=True, help="the summary; <json>.journal holds each drop")
+    parser.add_argument("--json", type=Path, default=None, help="the summary; <json>.journal holds each drop")
+    parser.add_argument("--plot", type=Path, default=None, help="a PNG of the landings by goal")
+    parser.add_argument("--replot", type=Path, nargs="+", default=None, help="only plot these summaries")
     add_backend_arguments(parser)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    if args.replot is not None:
+        missing = [p for p in args.replot if not p.is_file()]
+        if missing or args.plot is None:
+            print(
+                f"error: --replot needs --plot and existing files (missing: {', '.join(map(str, missing)) or 'none'})"
+            )
+            return 2
+        plot([json.loads(p.read_text()) for p in args.replot], args.plot)
+        return 0
+    if args.json is None:
+        print("error: --json is required (where the summary and its journal go)")
+        return 2
     kinds = [k for k in args.kinds.split(",") if k]
     if args.drops < 1 or not kinds or set(kinds) - set(GOAL_KINDS):
         print(
@@ -139,6 +187,8 @@ def main() -> int:
     settings = {"drops_per_kind": args.drops, "orientation_max_tilt_deg": args.orientation_max_tilt}
     summary = {**settings, "by_kind": by_kind, "by_goal": by_goal, "records": records}
     args.json.write_text(json.dumps(summary, indent=1) + "\n")
+    if args.plot is not None:
+        plot([summary], args.plot)
     print(f"{'kind':<18} {'landed':>8} {'energy (N²m²s)':>15} {'plan (s)':>9}")
     for k, s in by_kind.items():
         print(

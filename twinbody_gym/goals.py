@@ -115,6 +115,8 @@ def hinge_postures_for(face: str, params: TwinBodyParams, kind: str = "face_hing
     ``"face_hinge"``, those with which the face touches first (clearance at least
     :data:`MIN_GOAL_CLEARANCE`); for ``"orientation_hinge"``, those that put no R-body vertex below
     the L-body."""
+    if kind not in ("face_hinge", "orientation_hinge"):
+        raise ValueError(f"hinge postures are for the kinds 'face_hinge' and 'orientation_hinge', got {kind!r}")
     R = face_target(face).R
     least = MIN_GOAL_CLEARANCE if kind == "face_hinge" else -1e-9
     return [n for n, th in HINGE_POSTURES.items() if face_clearance(params, R, th) >= least]
