@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import gymnasium as gym
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 
 from twinbody_gym import posture
-from twinbody_gym.cases import TABLE_I, Drop, case_drop
+from twinbody_gym.cases import TABLE_I, Drop, case_drop, case_target
 from twinbody_gym.dynamics import TwinBodyDynamics
 from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.library import DEFAULT_LIBRARY, PlanLibrary
@@ -351,3 +352,18 @@ def test_a_solution_is_immutable_and_its_status_one_of_four() -> None:
         sol.status = "optimal"
     with pytest.raises(ValueError, match="status must be one of"):
         dataclasses.replace(sol, status="converged")
+
+
+def test_table_I_case_1_with_its_desired_hinge_angles_is_solved_into_the_criterion() -> None:
+    """Table I's whole desired q, the hinge angles too (the paper's Ψ leaves them free): the
+    default terminal set is then the criterion's, hinges within the margin."""
+    drop = dataclasses.replace(case_drop(1), target=case_target(1, hinges=True))
+    solution = LandingOCP(TwinBodyParams(), Weights.for_case(1)).solve(drop)
+    assert solution.feasible and solution.terminal.kind == "criterion" and solution.meets_criterion
+    margin = solution.terminal.max_hinge_error_deg
+    assert margin == pytest.approx(5.0) and solution.hinge_error_deg <= margin + 1e-6
+    np.testing.assert_allclose(
+        np.degrees(solution.x[-1, 4:6]), np.degrees(TABLE_I[1]["desired"][3:5]), atol=margin + 1e-6
+    )
+    exact = LandingOCP(TwinBodyParams(), Weights.for_case(1), terminal=TerminalSet.exact()).solve(drop)
+    assert exact.hinge_error_deg < 1e-3 or not exact.feasible  # Ψ = 0 and the hinges: exactly, when it is met

@@ -77,11 +77,15 @@ TABLE_I: dict[int, dict[str, object]] = {
 }
 
 
-def case_target(case: int) -> Target:
-    """Desired L-body orientation of a Table I case (Ψ constrains θL1..3, Eq. 29)."""
+def case_target(case: int, hinges: bool = False) -> Target:
+    """Desired L-body orientation of a Table I case (Ψ constrains θL1..3, Eq. 29); with ``hinges``,
+    Table I's whole desired posture, its hinge angles too (``"case<N>_posture"``)."""
     if case not in TABLE_I:
         raise ValueError(f"unknown case {case!r}; the paper's Table I has cases {sorted(TABLE_I)}")
-    return orientation_target(TABLE_I[case]["desired"][:3], name=f"case{case}")  # type: ignore[index]
+    desired = np.asarray(TABLE_I[case]["desired"])
+    if hinges:
+        return orientation_target(desired[:3], name=f"case{case}_posture", theta_R=desired[3:5])
+    return orientation_target(desired[:3], name=f"case{case}")
 
 
 def case_drop(case: int) -> Drop:

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from twinbody_gym import posture
-from twinbody_gym.cases import TABLE_I, case_target
+from twinbody_gym.cases import case_target
 from twinbody_gym.observation import Goal
 from twinbody_gym.params import TwinBodyParams, half_sizes, plate_vertices
 from twinbody_gym.posture import Array
@@ -180,9 +180,7 @@ def parse_goal(spec: Any, params: TwinBodyParams) -> Target:
         if spec in ("case1", "case2"):
             return case_target(int(spec[4]))
         if spec in ("case1_posture", "case2_posture"):
-            case = int(spec[4])
-            desired = np.asarray(TABLE_I[case]["desired"])
-            return Target(name=spec, R=case_target(case).R, theta_R=_hinges(desired[3:5], params))
+            return parse_goal(case_target(int(spec[4]), hinges=True), params)  # its hinge angles checked
         raise ValueError(
             f"unknown goal {spec!r}; use a face {sorted(FACE_NORMALS)}, 'case1', 'case2', 'case1_posture', "
             "'case2_posture' or a mapping with 'face' or 'orientation' (and 'theta_R')"

@@ -150,8 +150,11 @@ class TerminalSet:
 
     @classmethod
     def for_target(cls, target: Target) -> TerminalSet:
-        """The default: Ψ = 0 for an orientation target (Table I), the criterion for a face target."""
-        return cls() if target.yaw_free else cls.exact()
+        """The default: Ψ = 0 for an orientation target (Table I), the criterion for a face target
+        and for a target that fixes the hinge angles. (The paper's Ψ leaves the hinges free; with
+        them fixed as well IPOPT does not close the last 0.01° of Table I's Case 1 from a plan that
+        close, and the exact plan it finds by continuation costs 25 times the torque energy.)"""
+        return cls() if target.yaw_free or target.fixes_hinges else cls.exact()
 
     def to_dict(self) -> dict[str, object]:
         return dataclasses.asdict(self)
