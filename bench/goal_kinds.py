@@ -89,10 +89,10 @@ def _summary(records: list[dict[str, Any]]) -> dict[str, Any]:
     return {
         "drops": len(records),
         "landed": len(landed),
-        "landed_fraction": len(landed) / len(records) if records else math.nan,
+        "landed_fraction": len(landed) / len(records) if records else None,
         "status": dict(Counter(r["status"] for r in records)),
-        "median_energy_landed": float(np.median([r["energy"] for r in landed])) if landed else math.nan,
-        "median_plan_seconds": float(np.median([r["plan_seconds"] for r in records])) if records else math.nan,
+        "median_energy_landed": float(np.median([r["energy"] for r in landed])) if landed else None,  # JSON: null
+        "median_plan_seconds": float(np.median([r["plan_seconds"] for r in records])) if records else None,
     }
 
 
@@ -191,9 +191,8 @@ def main(argv: list[str] | None = None) -> int:
         plot([summary], args.plot)
     print(f"{'kind':<18} {'landed':>8} {'energy (N²m²s)':>15} {'plan (s)':>9}")
     for k, s in by_kind.items():
-        print(
-            f"{k:<18} {s['landed']:>3}/{s['drops']:<4} {s['median_energy_landed']:15.3g} {s['median_plan_seconds']:9.2f}"
-        )
+        energy = "-" if s["median_energy_landed"] is None else f"{s['median_energy_landed']:.3g}"
+        print(f"{k:<18} {s['landed']:>3}/{s['drops']:<4} {energy:>15} {s['median_plan_seconds']:9.2f}")
     overall = sum(s["landed"] for s in by_kind.values()) / sum(s["drops"] for s in by_kind.values())
     if "face" in by_kind:
         face = by_kind["face"]["landed_fraction"]

@@ -214,7 +214,7 @@ class GoalDistribution:
     - the orientation (kinds ``orientation*``): that face down, turned about the vertical by a
       uniform yaw (Table I's two orientations are of this form, to about 1°).
 
-    The default weights draw orientation goals with hinge angles least: the expert lands 16% of them
+    The default weights draw orientation goals with hinge angles least: the expert lands 20% of them
     (``bench/goal_kinds.py``), against 36-96% of the other kinds.
 
     Attributes:

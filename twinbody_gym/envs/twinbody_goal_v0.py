@@ -50,8 +50,8 @@ class TwinBodyGoalEnv(TwinBodyEnv):
     angle, closed: :func:`twinbody_gym.goals.hinge_postures_for`) and, for the orientation kinds, a
     uniform turn about the vertical (:class:`twinbody_gym.goals.GoalDistribution`). The expert
     (``bench/goal_kinds.py``, 25 drops a kind) lands 64% of face goals and 36% of face goals with
-    hinge angles; of orientation goals it lands 96%, and of those with hinge angles 16%, from
-    releases within ``orientation_max_tilt`` = 60° of them (20% and 4% from anywhere): the last
+    hinge angles; of orientation goals it lands 96%, and of those with hinge angles 20%, from
+    releases within ``orientation_max_tilt`` = 60° of them (20% and 0% from anywhere): the last
     kind is drawn least.
 
     ## Action Space
