@@ -146,7 +146,9 @@ class DAggerConfig:
     hidden: list[int] = field(default_factory=lambda: [512, 512, 512])
     #: Epochs of the round-0 fit; round i makes ``max(1, round(epochs / (i + 1)))`` passes over its
     #: i + 1 rounds of data, about the same work each round. Learning rate cosine from lr to lr_final.
-    epochs: int = 20
+    #: 40 since 0.8.0: over three seeds 52.0% of the report drops against 48.3% with 20
+    #: (``bench/results/dagger_seeds.json``, ``dagger_seeds_epochs20.json``).
+    epochs: int = 40
     batch_size: int = 512
     lr: float = 1e-3
     lr_final: float = 1e-4

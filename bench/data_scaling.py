@@ -9,6 +9,7 @@ drops come from an ``evaluate.py --json`` report (default ``docs/report/report.j
 ``--run-expert``, are flown here.
 
     python bench/data_scaling.py --json bench/results/data_scaling.json --plot docs/data_scaling.png   # 500, 1000, all
+    python bench/data_scaling.py --epochs 20 ...   # the recipe of 0.6.0-0.7.0, which made the committed curve
     python bench/data_scaling.py --library runs/library/plans_TwinBody-v0_4000.npz --sizes all --json ... --plot ...
 
 The last line is the learned-to-expert landing ratio at the largest size.
@@ -50,6 +51,7 @@ def main() -> None:
         "--sizes", default="500,1000,all", help="solved training drops, comma-separated; 'all': the whole library"
     )
     parser.add_argument("--library", default="default", help="plan library of the training drops")
+    parser.add_argument("--epochs", type=int, default=DAggerConfig().epochs, help="the recipe's passes of round 0")
     parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "scaling", help="folder of the DAgger runs")
     parser.add_argument("--episodes", type=int, default=evaluate.DEFAULT_EPISODES, help="report drops flown")
     parser.add_argument("--expert-report", type=Path, default=ROOT / "docs" / "report" / "report.json")
@@ -65,7 +67,7 @@ def main() -> None:
     env = gym.make(ENV_ID)
     for size in args.sizes.split(","):
         drops = None if size == "all" else int(size)
-        config = DAggerConfig(library=args.library, drops=drops, workers=args.workers)
+        config = DAggerConfig(library=args.library, drops=drops, epochs=args.epochs, workers=args.workers)
         name = f"dagger_{size}" if args.library == "default" else f"dagger_{Path(args.library).stem}_{size}"
         run = DAggerRun(config, args.runs / name, progress=False)
         run.run()
