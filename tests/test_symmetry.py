@@ -32,6 +32,18 @@ def test_mirror_is_an_involution_that_moves_a_generic_observation() -> None:
     np.testing.assert_array_equal(mirror_action(np.array([0.3, -0.2])), [0.3, 0.2])
 
 
+def _flight(env, actions: np.ndarray, options: dict) -> np.ndarray:
+    """The observations of one drop (``reset(options=options)``) flown with ``actions`` until it lands."""
+    obs, _ = env.reset(options=options)
+    seen = [obs]
+    for a in actions:
+        obs, _, terminated, _, _ = env.step(a)
+        seen.append(obs)
+        if terminated:
+            break
+    return np.array(seen)
+
+
 def test_a_drop_and_its_mirror_image_fly_mirrored_observations_in_mujoco() -> None:
     """Every observation of the mirror drop flown with mirrored actions is the mirror of the
     original's, to round-off, over a whole fall with large hinge motions."""
@@ -40,17 +52,8 @@ def test_a_drop_and_its_mirror_image_fly_mirrored_observations_in_mujoco() -> No
     for _ in range(3):
         drop = random_drop(rng, env.unwrapped.params)
         actions = rng.uniform(-1, 1, size=(200, 2))
-        flights = []
-        for q, sign in ((drop.posture, 1.0), (mirror_posture(drop.posture), -1.0)):
-            obs, _ = env.reset(options={"posture": q, "height": drop.height})
-            seen = [obs]
-            for a in actions:
-                obs, _, terminated, _, _ = env.step(a * [1.0, sign])
-                seen.append(obs)
-                if terminated:
-                    break
-            flights.append(np.array(seen))
-        a, b = flights
+        a = _flight(env, actions, {"posture": drop.posture, "height": drop.height})
+        b = _flight(env, mirror_action(actions), {"posture": mirror_posture(drop.posture), "height": drop.height})
         assert len(a) == len(b) > 20
         assert np.abs(a[:, Obs.theta_R_dot]).max() > 5  # the hinges really moved
         np.testing.assert_allclose(mirror_observation(a), b, atol=1e-8)
@@ -71,17 +74,10 @@ def test_a_goal_drop_and_its_mirror_image_fly_mirrored_observations_and_goals() 
         atol=1e-15,
     )
     actions = rng.uniform(-1, 1, size=(200, 2))
-    flights = []
-    for q, g, sign in ((drop.posture, goal, 1.0), (mirror_posture(drop.posture), mirrored, -1.0)):
-        obs, _ = env.reset(options={"posture": q, "height": drop.height, "goal": g})
-        seen = [obs]
-        for a in actions:
-            obs, _, terminated, _, _ = env.step(a * [1.0, sign])
-            seen.append(obs)
-            if terminated:
-                break
-        flights.append(np.array(seen))
-    a, b = flights
+    a = _flight(env, actions, {"posture": drop.posture, "height": drop.height, "goal": goal})
+    b = _flight(
+        env, mirror_action(actions), {"posture": mirror_posture(drop.posture), "height": drop.height, "goal": mirrored}
+    )
     assert len(a) == len(b) > 20 and a.shape[1] == Obs.flat_goal_size
     np.testing.assert_allclose(mirror_observation(a), b, atol=1e-8)
     with pytest.raises(ValueError, match="32 or 35 entries, got 13"):
