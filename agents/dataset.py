@@ -52,6 +52,7 @@ CODE_PERMALINK = "https://github.com/twinbody-gym/twinbody_gym/blob/main/agents/
 INFO_KEYS = ("is_success", "orientation_error_deg", "torque_energy", "max_rate")
 #: The goal env's infos add the hinge error (degrees; 0 where the goal leaves the hinges free).
 GOAL_INFO_KEYS = (*INFO_KEYS, "hinge_error_deg")
+_INFO_KEYS = {ENV_ID: INFO_KEYS, GOAL_ENV_ID: GOAL_INFO_KEYS}
 
 
 def _stack(observations: list[Any]) -> Any:
@@ -65,7 +66,7 @@ def _episodes(env_id: str, jit: bool, seeds: list[int]) -> list[dict[str, Any]]:
     """The expert on the drops ``seeds`` of ``env_id``, one dict of arrays per episode."""
     env = gym.make(env_id)
     expert = process_expert(env, jit)
-    keys = GOAL_INFO_KEYS if env_id == GOAL_ENV_ID else INFO_KEYS
+    keys = _INFO_KEYS[env_id]
     out = []
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
@@ -107,7 +108,7 @@ def _metadata(env: gym.Env, env_id: str, episodes: int) -> tuple[dict[str, Any],
             f"drops env.reset(seed=s), s = {LIBRARY_SEED_BASE} + i (the plan library's solved drops, disjoint "
             "from every evaluation drop)"
         )
-    keys = GOAL_INFO_KEYS if env_id == GOAL_ENV_ID else INFO_KEYS
+    keys = _INFO_KEYS[env_id]
     standard = {
         "algorithm_name": "optimal control (direct multiple shooting, IPOPT) + TVLQR, warm-started from a plan library",
         "author": {"twinbody_gym developers"},
@@ -143,11 +144,11 @@ def build(
     from minari.data_collector import EpisodeBuffer
     from minari.storage import get_dataset_path
 
+    if env_id not in DATASET_IDS:
+        raise ValueError(f"no expert dataset for env {env_id!r}; choose from {', '.join(DATASET_IDS)}")
     final = get_dataset_path(dataset_id)
     if final.exists() and not overwrite:
         raise FileExistsError(f"dataset {dataset_id} exists at {final}; pass --overwrite to replace it")
-    if env_id not in DATASET_IDS:
-        raise ValueError(f"no expert dataset for env {env_id!r}; choose from {', '.join(DATASET_IDS)}")
     env = gym.make(env_id)
     if env_id == GOAL_ENV_ID:
         seeds = list(range(GOAL_DATA_SEED, GOAL_DATA_SEED + episodes))
@@ -240,9 +241,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.command == "build":
-            if args.env not in DATASET_IDS:
-                raise ValueError(f"no expert dataset for env {args.env!r}; choose from {', '.join(DATASET_IDS)}")
-            args.id = args.id or DATASET_IDS[args.env]
+            args.id = args.id or DATASET_IDS.get(args.env)  # an env without a dataset: build() says so
             backend = backend_from_args(args, items=args.episodes)
             dataset = build(args.id, args.episodes, progress=args.progress, overwrite=args.overwrite, backend=backend,
                             env_id=args.env)  # fmt: skip

@@ -159,6 +159,13 @@ def main(argv: list[str] | None = None) -> int:
             f"error: --drops must be >= 1 (got {args.drops}) and --kinds among {', '.join(GOAL_KINDS)} (got {args.kinds})"
         )
         return 2
+    if args.json.exists():  # its journal's episodes were flown at the tilt it records
+        recorded = json.loads(args.json.read_text()).get("orientation_max_tilt_deg")
+        if recorded is not None and recorded != args.orientation_max_tilt:
+            print(
+                f"error: {args.json} was made with --orientation-max-tilt {recorded:g}, not {args.orientation_max_tilt:g}"
+            )
+            return 2
     journal = args.json.with_name(args.json.name + ".journal")
     done = [json.loads(line) for line in journal.read_text().splitlines()] if journal.exists() else []
     have = {(r["kind"], r["seed"]) for r in done}
@@ -179,7 +186,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{r['kind']:<18} {r['seed']:>4} {r['goal']:<24} landed={r['success']!s:<5} {r['status']:<10} "
                       f"{r['plan_seconds']:6.1f} s", flush=True)  # fmt: skip
     records = sorted(
-        (r for r in done if r["seed"] < args.drops), key=lambda r: (GOAL_KINDS.index(r["kind"]), r["seed"])
+        (r for r in done if r["seed"] < args.drops and r["kind"] in kinds),
+        key=lambda r: (GOAL_KINDS.index(r["kind"]), r["seed"]),
     )
     by_kind = {k: _summary([r for r in records if r["kind"] == k]) for k in kinds}
     goals = sorted({(r["kind"], r["goal"]) for r in records}, key=lambda g: (GOAL_KINDS.index(g[0]), g[1]))

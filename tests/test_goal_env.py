@@ -139,6 +139,8 @@ def test_face_clearance_is_the_solvers_and_the_hinge_postures_fit_their_faces() 
     assert "right_angle" in hinge_postures_for("back", P)  # Table I Case 1: battery down, R-body at 90°
     assert "closed" not in hinge_postures_for("front", P)  # the R-body would land first
     assert "closed" in hinge_postures_for("free_end", P, "orientation_hinge")  # Case 2: closed, on the edge
+    with pytest.raises(ValueError, match="unknown face 'lid'"):
+        hinge_postures_for("lid", P)
     rng = np.random.default_rng(2)
     for _ in range(50):
         target = GoalDistribution().sample(rng, P)

@@ -37,6 +37,9 @@ def test_a_finished_journal_is_summarised_without_solving_again(tmp_path: Path, 
         assert summary["by_kind"][kind]["median_energy_landed"] == pytest.approx(1e-6)
     assert capsys.readouterr().out.strip().splitlines()[-1] == "expert_goal_landings_vs_face: 1.000"
     assert (tmp_path / "k.png").stat().st_size > 10_000
+    # The journal's episodes were flown at the default release tilt: another tilt is refused.
+    assert goal_kinds.main(["--drops", "2", "--orientation-max-tilt", "90", "--json", str(out)]) == 2
+    assert "was made with --orientation-max-tilt 60, not 90" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(

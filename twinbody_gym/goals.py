@@ -21,6 +21,7 @@ an achieved one (hindsight relabelling) keeps its kind. The first ten entries ar
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -117,9 +118,19 @@ def hinge_postures_for(face: str, params: TwinBodyParams, kind: str = "face_hing
     the L-body."""
     if kind not in ("face_hinge", "orientation_hinge"):
         raise ValueError(f"hinge postures are for the kinds 'face_hinge' and 'orientation_hinge', got {kind!r}")
-    R = face_target(face).R
+    if face not in FACE_NORMALS:
+        face_target(face)  # raises, naming the known faces
+    return list(_fitting_postures(params, kind)[face])
+
+
+@functools.lru_cache(maxsize=16)
+def _fitting_postures(params: TwinBodyParams, kind: str) -> dict[str, tuple[str, ...]]:
+    """:func:`hinge_postures_for` of every face (the geometry once per parameters, not per reset)."""
     least = MIN_GOAL_CLEARANCE if kind == "face_hinge" else -1e-9
-    return [n for n, th in HINGE_POSTURES.items() if face_clearance(params, R, th) >= least]
+    return {
+        face: tuple(n for n, th in HINGE_POSTURES.items() if face_clearance(params, face_target(face).R, th) >= least)
+        for face in FACE_NORMALS
+    }
 
 
 # ---------------------------------------------------------------------- goals from reset options

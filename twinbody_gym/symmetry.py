@@ -59,13 +59,10 @@ def mirror_observation(obs: Array) -> Array:
         batch[:, block] = (M @ R @ M).reshape(-1, 9)
     for block in (Obs.omega_L, Obs.omega_R):
         batch[:, block] = src[:, block] * _AXIAL
-    blocks = (
-        (Obs.theta_R, Obs.theta_R_dot, Obs.theta_R_target)
-        if size == Obs.flat_goal_size
-        else (Obs.theta_R, Obs.theta_R_dot)
-    )
-    for block in blocks:
+    for block in (Obs.theta_R, Obs.theta_R_dot):
         batch[:, block] = src[:, block] * _HINGE
+    if size == Obs.flat_goal_size:  # the goal vector from Obs.R_target on
+        batch[:, Obs.goal] = mirror_goal(src[:, Obs.goal])
     return out
 
 

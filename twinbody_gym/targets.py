@@ -123,7 +123,7 @@ def face_target(face: str, theta_R: ArrayLike | None = None) -> Target:
         R = np.eye(3) if np.dot(n, _DOWN) > 0 else posture.rot_x(np.pi)
     else:
         R = posture.rotation_from_vector(axis / s * posture.direction_angle(n, _DOWN))
-    return Target(name=face, R=R, face=face, theta_R=None if theta_R is None else tuple(np.asarray(theta_R, float)))
+    return Target(name=face, R=R, face=face, theta_R=theta_R)  # type: ignore[arg-type]  (normalised by Target)
 
 
 def orientation_target(theta_L: ArrayLike, name: str = "orientation", theta_R: ArrayLike | None = None) -> Target:
@@ -132,5 +132,4 @@ def orientation_target(theta_L: ArrayLike, name: str = "orientation", theta_R: A
     theta_L = np.asarray(theta_L, dtype=float)
     if theta_L.shape != (3,) or not np.all(np.isfinite(theta_L)):
         raise ValueError(f"an orientation target needs 3 finite angles θL1..3 (rad), got {theta_L!r}")
-    hinges = None if theta_R is None else tuple(np.asarray(theta_R, float))
-    return Target(name=name, R=posture.euler123_to_matrix(theta_L), theta_R=hinges)
+    return Target(name=name, R=posture.euler123_to_matrix(theta_L), theta_R=theta_R)  # type: ignore[arg-type]

@@ -108,9 +108,10 @@ class TwinBodyEnv(gym.Env):
       is registered: ``gym.make(..., max_episode_steps=n)`` still adds one.)
 
     On the landing step ``info`` holds ``is_success`` (:func:`twinbody_gym.success.landing_success`),
-    ``orientation_error_deg``, ``hinge_error_deg`` (0 unless the target fixes the hinges), ``omega_L`` and ``omega_R`` (angular speeds, rad/s), ``theta_R_dot``
-    (rad/s), ``max_rate`` (rad/s), ``landing_time`` (s), ``contact_body`` (``"L"`` or ``"R"``),
-    ``contact_faces`` (names of the faces that the first contact lies on), ``contact_feature``
+    ``orientation_error_deg``, ``hinge_error_deg`` (0 unless the target fixes the hinges),
+    ``omega_L`` and ``omega_R`` (angular speeds, rad/s), ``theta_R_dot`` (rad/s), ``max_rate``
+    (rad/s), ``landing_time`` (s), ``contact_body`` (``"L"`` or ``"R"``), ``contact_faces`` (names
+    of the faces that the first contact lies on), ``contact_feature``
     (``"face"``, ``"edge"`` or ``"corner"``: vertices within ``contact_tolerance`` of the lowest) and
     ``first_contact_on_face`` (:func:`twinbody_gym.success.first_contact_on_face`; ``None`` for an
     orientation target). Every earlier step has ``is_success = False``.
