@@ -14,7 +14,10 @@ in this process, one drop after another, so the decision times are those of an i
 ``--workers`` or ``--backend ray`` the drops are spread (the landings are the same; the random
 policy's draws are not). On ``TwinBody-Goal-v0`` the policies fly its flat observation
 (``twinbody_gym.wrappers.FlatGoalObservation``; those trained on ``TwinBody-v0`` see its first 32
-entries, that env's layout) and the report adds the table by goal kind. Errors in the arguments
+entries, that env's layout) and the report adds the table by goal kind. A learned policy is the
+file shipped for the env: ``dagger`` on the goal env and on the Table I envs is the one trained on
+the goal env (``agents.registry.PolicyEntry.shipped_by_env``), e.g. ``python evaluate.py --env
+TwinBody-Case2-v0 --policies dagger``. Errors in the arguments
 (a missing model file, an unknown policy or env id) print one line and exit with status 2.
 """
 
@@ -36,7 +39,7 @@ from twinbody_gym.goals import GOAL_KINDS
 from twinbody_gym.ids import CASE_ENV_IDS, ENV_ID, GOAL_ENV_ID
 from twinbody_gym.parallel import BackendError, add_backend_arguments, backend_from_args
 from twinbody_gym.seeds import REPORT_SEED
-from twinbody_gym.wrappers import FlatGoalObservation
+from twinbody_gym.wrappers import make_flat
 
 #: The report's drops: env.reset(seed=SEED + i), i < DEFAULT_EPISODES (seed 0 by default).
 DEFAULT_EPISODES = 200
@@ -89,17 +92,11 @@ def check_args(args: argparse.Namespace) -> list[str]:
 _WORKER_POLICIES: dict[tuple, Any] = {}
 
 
-def make_env(env_id: str) -> gym.Env:
-    """The env of the report: a goal env's ``Dict`` observation flattened (``FlatGoalObservation``)."""
-    env = gym.make(env_id)
-    return FlatGoalObservation(env) if isinstance(env.observation_space, gym.spaces.Dict) else env
-
-
 def fly(name: str, path: Path | None, env_id: str, drops: int, seeds: list[int]) -> list[EpisodeRecord]:
     """The policy on the drops ``seeds`` of ``env_id``, in a worker (policy and env built once per worker)."""
     key = (name, path, env_id, drops)
     if key not in _WORKER_POLICIES:
-        env = make_env(env_id)
+        env = make_flat(env_id)
         _WORKER_POLICIES[key] = (env, for_observation(POLICIES[name].load(env, path, drops), POLICIES[name], env))
     env, policy = _WORKER_POLICIES[key]
     return [run_episode(env, policy, seed, name) for seed in seeds]
@@ -124,24 +121,33 @@ def load_sac(path: Path | None):
     return load_policy("sac", None, path)
 
 
-def _shown(path: Path | None, name: str) -> str:
-    shipped = POLICIES[name].shipped
+def _shown(path: Path | None, name: str, env: gym.Env) -> str:
+    shipped = POLICIES[name].shipped_for(env)
     return str(path) if path is not None else f"agents/pretrained/{shipped.name}"
 
 
 def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
     seeds = list(range(args.seed, args.seed + args.episodes))
-    # Learned policies are loaded once (before any env: a bad file fails fast); the expert per env.
-    loaded = {n: load_policy(n, None, policy_file(args, n)) for n in names if not POLICIES[n].per_env}
+    # Learned policies are loaded once per env id (the file shipped for it); the expert per env.
+    loaded: dict[tuple[str, str], Any] = {}
 
     def policy(name: str, env: gym.Env, drops: int = 1) -> Any:
-        chosen = loaded[name] if name in loaded else load_policy(name, env, policy_file(args, name), drops)
+        if POLICIES[name].per_env:
+            chosen = load_policy(name, env, policy_file(args, name), drops)
+        else:
+            key = (name, env.spec.id)
+            if key not in loaded:
+                loaded[key] = load_policy(name, env, policy_file(args, name))
+            chosen = loaded[key]
         try:
             return for_observation(chosen, POLICIES[name], env)
         except PolicyLoadError as err:
             raise UsageError(str(err)) from None
 
-    env = make_env(args.env)
+    env = make_flat(args.env)
+    for n in names:  # a bad file fails fast, before any drop is flown
+        if not POLICIES[n].per_env:
+            policy(n, env)
     backend = backend_from_args(args, items=len(seeds))
     # The expert first: the other policies' energy ratios are taken against it.
     order = sorted(names, key=lambda n: n != "expert")
@@ -157,7 +163,7 @@ def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
     report: dict[str, Any] = {"env": args.env, "seed": args.seed, "episodes": args.episodes}
     for name, entry in POLICIES.items():  # the policy files flown: report["model"] (SAC), ["dagger_model"]...
         if entry.option is not None:
-            report[entry.dest] = _shown(policy_file(args, name), name) if name in loaded else None
+            report[entry.dest] = _shown(policy_file(args, name), name, env) if name in names else None
     report["policies"] = {n: summarize(records[n], expert) for n in names}
     kinds = [k for k in GOAL_KINDS if any(r.goal_kind == k for r in records[names[0]])]
     if kinds:  # TwinBody-Goal-v0: the same summaries, by goal kind
@@ -175,6 +181,8 @@ def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
                 traj = Trajectory()
                 record = run_episode(case_env, policy(n, case_env), seed=0, name=n, trajectory=traj)
                 report["cases"][f"case{case}"][n] = record.to_dict()
+                if POLICIES[n].option is not None:  # the file flown: the one shipped for the case's env
+                    report["cases"][f"case{case}"][n]["model"] = _shown(policy_file(args, n), n, case_env)
                 report["trajectories"][f"case{case}"][n] = traj
     return report
 

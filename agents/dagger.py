@@ -37,6 +37,7 @@ finished run resumed with a larger ``--rounds`` goes on to more rounds.
 
     python -m agents.dagger                                   # all solved drops of the shipped library
     python -m agents.dagger --drops 500 --out runs/dagger_500  # the first 500 solved drops
+    python -m agents.dagger --env TwinBody-Goal-v0            # goals: the goal env's shipped library
     python -m agents.dagger --resume runs/dagger_20261216-0900              # an interrupted run
     python -m agents.dagger --resume runs/dagger_20261216-0900 --rounds 10  # more rounds
 """
@@ -54,7 +55,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch as th
 
@@ -63,13 +63,14 @@ from agents.bc import BCPolicy, fit
 from agents.evaluation import run_policy
 from agents.shipped import PRETRAINED_DAGGER  # noqa: F401  (re-exported)
 from twinbody_gym.expert import process_expert
-from twinbody_gym.ids import ENV_ID
-from twinbody_gym.library import DEFAULT_LIBRARY, LibraryError, PlanLibrary
+from twinbody_gym.ids import ENV_ID, GOAL_ENV_ID
+from twinbody_gym.library import DEFAULT_LIBRARIES, DEFAULT_LIBRARY, LibraryError, PlanLibrary
 from twinbody_gym.observation import Obs
 from twinbody_gym.parallel import map_chunks
 from twinbody_gym.rollout import episode
 from twinbody_gym.seeds import VALIDATION_SEED
 from twinbody_gym.symmetry import mirror_action, mirror_observation
+from twinbody_gym.wrappers import make_flat
 
 CONFIG_FILE = "config.json"
 ROUNDS_FILE = "rounds.json"
@@ -84,23 +85,33 @@ class DAggerError(ValueError):
 
 
 # ---------------------------------------------------------------------- the policy
-#: Length of :func:`features`.
+#: Length of :func:`features` of ``TwinBody-v0``'s observation (32).
 FEATURES = 3 + 3 + 9 + 1 + 3 + 3 + 2 + 2 + 3
+#: Length of :func:`features` of ``TwinBody-Goal-v0``'s flat observation (35): the goal's hinges added.
+GOAL_FEATURES = FEATURES + 1 + 2 + 2
 
 
 def features(obs: th.Tensor) -> th.Tensor:
-    """Inputs of the policy network, ``(n, 32) -> (n, FEATURES)``, unchanged by a turn of the drop
-    about the vertical (of the L-body and, for an orientation target, of the target with it):
+    """Inputs of the policy network, ``(n, 32) -> (n, FEATURES)`` or, for the goal env's flat
+    observation, ``(n, 35) -> (n, GOAL_FEATURES)``, unchanged by a turn of the drop about the
+    vertical (of the L-body and, for an orientation target, of the target with it):
 
     ``g_L`` (the world's up in the L frame, the last row of ``R_L``), ``n_L`` (the L-body normal
     that the target puts down, ``-R_target`` last row), ``R_Lᵀ R_target`` (orientation targets
     only; zeros for a face target, which is free about the vertical), the yaw-free flag, ``ω_L``,
-    ``ω_R``, ``θR``, ``θ̇R``, the height, vertical speed and time to landing.
+    ``ω_R``, ``θR``, ``θ̇R``, the height, vertical speed and time to landing; from a goal's
+    observation also the hinges-fixed flag, the goal's hinge angles and their distance from the
+    present ones ``θR* - θR`` (zeros where the goal leaves the hinges free).
     """
     R_L = obs[:, Obs.R_L].reshape(-1, 3, 3)
     R_t = obs[:, Obs.R_target].reshape(-1, 3, 3)
     yaw_free = obs[:, Obs.yaw_free : Obs.yaw_free + 1]
     relative = (R_L.transpose(1, 2) @ R_t).reshape(-1, 9) * (1 - yaw_free)
+    goal: list[th.Tensor] = []
+    if obs.shape[1] >= Obs.flat_goal_size:
+        fixed = obs[:, Obs.hinges_fixed : Obs.hinges_fixed + 1]
+        theta_t = obs[:, Obs.theta_R_target] * fixed
+        goal = [fixed, theta_t, theta_t - obs[:, Obs.theta_R] * fixed]
     return th.cat(
         [
             R_L[:, 2, :],
@@ -112,6 +123,7 @@ def features(obs: th.Tensor) -> th.Tensor:
             obs[:, Obs.theta_R],
             obs[:, Obs.theta_R_dot],
             obs[:, Obs.com_height : Obs.time_to_landing + 1],
+            *goal,
         ],
         dim=1,
     )
@@ -122,6 +134,11 @@ class DAggerPolicy(BCPolicy):
 
     KIND = "dagger"
     LABEL = "DAgger"
+
+    @property
+    def obs_size(self) -> int:
+        """The observation it flies: the goal env's flat one (35) if it was trained there, else 32."""
+        return Obs.flat_goal_size if self.obs_mean.shape[-1] == GOAL_FEATURES else Obs.size
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         return th.tanh(self.net((features(obs) - self.obs_mean) / self.obs_std))
@@ -178,7 +195,8 @@ class DAggerConfig:
         return 1.0 if round_ == 0 else float(self.beta_decay**round_)
 
     def library_path(self) -> Path:
-        return DEFAULT_LIBRARY if self.library == "default" else Path(self.library)
+        """The library file: ``"default"`` is the one shipped for the env."""
+        return DEFAULT_LIBRARIES.get(self.env_id, DEFAULT_LIBRARY) if self.library == "default" else Path(self.library)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -206,7 +224,7 @@ def training_seeds(config: DAggerConfig) -> list[int]:
     against the env (:class:`DAggerError` naming the file and the mismatch)."""
     path = config.library_path()
     try:
-        solved = PlanLibrary.for_env(path, gym.make(config.env_id)).solved_seeds()
+        solved = PlanLibrary.for_env(path, make_flat(config.env_id)).solved_seeds()
     except LibraryError as err:
         raise DAggerError(str(err)) from None
     if config.drops is not None and config.drops > len(solved):
@@ -224,7 +242,7 @@ def fly(
     """Fly the drops ``seeds`` (in a worker process): per drop its visited observations, the
     expert's label at each, who flew each step, the deviation from the plan and the landing."""
     th.set_num_threads(1)
-    env = gym.make(env_id)
+    env = make_flat(env_id)
     expert = process_expert(env, jit=False, library=library)
     learner = None
     if model is not None:
@@ -345,7 +363,7 @@ class DAggerRun:
             success, deviation, by_expert = saved["success"], saved["deviation"], saved["by_expert"]
         policy, losses = self.fit(i)
         fitted = time.time() - started - flown
-        validation = run_policy(gym.make(cfg.env_id), policy, self.validation_seeds(), f"round {i}", self.progress)
+        validation = run_policy(make_flat(cfg.env_id), policy, self.validation_seeds(), f"round {i}", self.progress)
         val_success = float(np.mean([r.success for r in validation]))
         record = {
             "round": i,
@@ -414,7 +432,8 @@ class DAggerRun:
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     defaults = DAggerConfig()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--library", default=None, help="plan library of the training drops (default: the shipped one)")
+    parser.add_argument("--env", dest="env_id", default=None, help=f"env id (default {defaults.env_id}; {GOAL_ENV_ID} for goals)")
+    parser.add_argument("--library", default=None, help="plan library of the training drops (default: the env's shipped one)")
     parser.add_argument("--drops", type=int, default=None, help="solved library drops to train on (default: all)")
     parser.add_argument(
         "--rounds", type=int, default=None, help=f"rounds, cloning included (default {defaults.rounds})"
@@ -433,7 +452,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def config_from_args(args: argparse.Namespace) -> DAggerConfig:
     values: dict[str, Any] = {}
-    for name in ("library", "drops", "rounds", "epochs", "beta_decay", "seed", "workers"):
+    for name in ("env_id", "library", "drops", "rounds", "epochs", "beta_decay", "seed", "workers"):
         if getattr(args, name) is not None:
             values[name] = getattr(args, name)
     if args.hidden is not None:

@@ -1,13 +1,11 @@
 """The expert's flights as a Minari dataset (Farama's standard for offline RL and imitation data).
 
-Each episode is the expert (:class:`~twinbody_gym.expert.ExpertPolicy`, default plan library) flying
-one solved drop of the plan library in ``TwinBody-v0``: ``env.reset(seed=s)`` with ``s`` a library
-seed (:data:`twinbody_gym.library.LIBRARY_SEED_BASE` and up), so no episode is an evaluation drop;
-each starts from its own library plan, so the episodes cost a fraction of a second each. With
-``--env TwinBody-Goal-v0`` the episodes are that env's ``reset(seed=s)``, ``s`` from
-:data:`twinbody_gym.seeds.GOAL_DATA_SEED` on (each seed draws its goal and its drop), landed or not,
-each planned anew (seconds each: no plan library holds the goals); observations are the env's
-``Dict``, as Minari stores them, and the infos add ``hinge_error_deg``. Stored
+Each episode is the expert (:class:`~twinbody_gym.expert.ExpertPolicy`, the env's shipped plan
+library) flying one solved drop of that library: ``env.reset(seed=s)`` with ``s`` a library seed
+(:data:`twinbody_gym.library.LIBRARY_SEED_BASE` and up), so no episode is an evaluation drop; each
+starts from its own library plan, so the episodes cost a fraction of a second each. With ``--env
+TwinBody-Goal-v0`` the library is the goal env's (each seed draws its goal and its drop);
+observations are the env's ``Dict``, as Minari stores them, and the infos add ``hinge_error_deg``. Stored
 per step: observations, actions, the env's own rewards, terminations, truncations, and the infos
 that matter (``is_success``, ``orientation_error_deg`` (NaN before touchdown), ``torque_energy``,
 ``max_rate`` (NaN before touchdown)); per episode its seed, so ``env.reset(seed=episode.id...)``
@@ -16,7 +14,7 @@ process), author, description, code permalink, the algorithm, and the physical p
 OCP settings the expert planned with.
 
     python -m agents.dataset build [--episodes 2000] [--id twinbody/TwinBody-v0/expert-v0] [--workers N]
-    python -m agents.dataset build --env TwinBody-Goal-v0 --episodes 200   # twinbody/TwinBody-Goal-v0/expert-v0
+    python -m agents.dataset build --env TwinBody-Goal-v0 --episodes 1000  # twinbody/TwinBody-Goal-v0/expert-v0
     python -m agents.dataset info [--id ...]
 
 Written atomically: the dataset is made under a temporary root beside Minari's and moved into place
@@ -39,11 +37,10 @@ import numpy as np
 import twinbody_gym
 from twinbody_gym.expert import process_expert
 from twinbody_gym.ids import ENV_ID, GOAL_ENV_ID
-from twinbody_gym.library import LIBRARY_SEED_BASE, PlanLibrary
+from twinbody_gym.library import DEFAULT_LIBRARIES, LIBRARY_SEED_BASE, LibraryError, PlanLibrary
 from twinbody_gym.ocp import JIT_MIN_SOLVES
 from twinbody_gym.parallel import Backend, BackendError, add_backend_arguments, backend_from_args, map_chunks
 from twinbody_gym.rollout import rollout
-from twinbody_gym.seeds import GOAL_DATA_SEED
 
 #: The dataset of each env, by env id.
 DATASET_IDS = {ENV_ID: "twinbody/TwinBody-v0/expert-v0", GOAL_ENV_ID: "twinbody/TwinBody-Goal-v0/expert-v0"}
@@ -98,16 +95,12 @@ def _episodes(env_id: str, jit: bool, seeds: list[int]) -> list[dict[str, Any]]:
 def _metadata(env: gym.Env, env_id: str, episodes: int) -> tuple[dict[str, Any], dict[str, str]]:
     """Minari's own metadata fields, and this project's (stored beside them as JSON strings)."""
     base = env.unwrapped
+    drops = (
+        f"drops env.reset(seed=s), s = {LIBRARY_SEED_BASE} + i (the plan library's solved drops, disjoint "
+        "from every evaluation drop)"
+    )
     if env_id == GOAL_ENV_ID:
-        drops = (
-            f"episodes env.reset(seed=s), s = {GOAL_DATA_SEED} + i (each draws its goal and drop; disjoint from "
-            "every evaluation drop), landed or not; Dict observations (observation, achieved_goal, desired_goal)"
-        )
-    else:
-        drops = (
-            f"drops env.reset(seed=s), s = {LIBRARY_SEED_BASE} + i (the plan library's solved drops, disjoint "
-            "from every evaluation drop)"
-        )
+        drops += "; each seed draws its goal; Dict observations (observation, achieved_goal, desired_goal)"
     keys = _INFO_KEYS[env_id]
     standard = {
         "algorithm_name": "optimal control (direct multiple shooting, IPOPT) + TVLQR, warm-started from a plan library",
@@ -137,9 +130,8 @@ def build(
     backend: Backend | None = None,
     env_id: str = ENV_ID,
 ):
-    """Fly the expert on the first ``episodes`` library drops of ``TwinBody-v0`` (or the first
-    ``episodes`` seeds of ``TwinBody-Goal-v0`` from :data:`GOAL_DATA_SEED`) on ``backend`` (default
-    ``workers`` local processes) and write the dataset."""
+    """Fly the expert on the first ``episodes`` solved drops of ``env_id``'s shipped plan library on
+    ``backend`` (default ``workers`` local processes) and write the dataset."""
     import minari
     from minari.data_collector import EpisodeBuffer
     from minari.storage import get_dataset_path
@@ -150,15 +142,13 @@ def build(
     if final.exists() and not overwrite:
         raise FileExistsError(f"dataset {dataset_id} exists at {final}; pass --overwrite to replace it")
     env = gym.make(env_id)
-    if env_id == GOAL_ENV_ID:
-        seeds = list(range(GOAL_DATA_SEED, GOAL_DATA_SEED + episodes))
-    else:
-        library = PlanLibrary.default(env.unwrapped.params, env.unwrapped.dt, "back")
-        if library is None:
-            raise ValueError("the default plan library is missing or does not fit TwinBody-v0")
-        seeds = library.solved_seeds()[:episodes]
-        if len(seeds) < episodes:
-            raise ValueError(f"the default plan library has {len(seeds)} solved drops, fewer than {episodes}")
+    try:
+        library = PlanLibrary.for_env(DEFAULT_LIBRARIES[env_id], env)
+    except LibraryError as err:
+        raise ValueError(f"the shipped plan library of {env_id} cannot be flown: {err}") from None
+    seeds = library.solved_seeds()[:episodes]
+    if len(seeds) < episodes:
+        raise ValueError(f"{library.path} has {len(seeds)} solved drops, fewer than {episodes}")
     work = functools.partial(_episodes, env_id, len(seeds) >= JIT_MIN_SOLVES)
     data = map_chunks(work, seeds, workers, chunk=10, desc="expert episodes", unit="episode", progress=progress,
                       backend=backend)  # fmt: skip

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import zipfile
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +16,8 @@ import gymnasium as gym
 import numpy as np
 
 from agents.baselines import RandomPolicy, ZeroTorquePolicy
-from agents.shipped import PRETRAINED_BC, PRETRAINED_DAGGER, PRETRAINED_MODEL
+from agents.shipped import PRETRAINED_BC, PRETRAINED_DAGGER, PRETRAINED_GOAL_DAGGER, PRETRAINED_MODEL
+from twinbody_gym.ids import CASE_ENV_IDS, GOAL_ENV_ID
 from twinbody_gym.observation import Obs
 
 
@@ -36,9 +37,11 @@ class PolicyEntry:
         option: the ``evaluate.py`` option that points it at another file.
         per_env: built anew for every env (the expert plans with the env's physics; the random
             policy starts its generator again), rather than loaded once.
-        obs_size: the observation it was trained on, ``TwinBody-v0``'s (32); ``None``: any. On
-            ``TwinBody-Goal-v0``'s flat observation (35) it is given the first 32 entries, which
-            are that layout (:class:`ObservationPrefix`).
+        obs_size: the observation it was trained on, ``TwinBody-v0``'s (32) or ``TwinBody-Goal-v0``'s
+            flat one (35); ``None``: any; a loaded policy's own ``obs_size`` overrides it. A policy
+            is fitted to another env's observation by :class:`ObservationLayout`.
+        shipped_by_env: files shipped for some env ids instead of :attr:`shipped` (a policy trained
+            on the goal env flies the Table I envs, whose targets are among its goals).
     """
 
     name: str
@@ -47,6 +50,12 @@ class PolicyEntry:
     option: str | None = None
     per_env: bool = False
     obs_size: int | None = None
+    shipped_by_env: dict[str, Path] = field(default_factory=dict)
+
+    def shipped_for(self, env: gym.Env | None) -> Path | None:
+        """The file shipped for ``env``'s id."""
+        env_id = None if env is None or env.spec is None else env.spec.id
+        return self.shipped_by_env.get(env_id, self.shipped)  # type: ignore[arg-type]
 
     @property
     def dest(self) -> str | None:
@@ -82,9 +91,9 @@ def _imitation(kind: str) -> Callable[[gym.Env | None, Path | None, int], Any]:
         from agents.bc import BCPolicy  # torch: only when an imitation policy is asked for
         from agents.dagger import DAggerPolicy
 
-        cls, shipped = {"bc": (BCPolicy, PRETRAINED_BC), "dagger": (DAggerPolicy, PRETRAINED_DAGGER)}[kind]
+        cls = {"bc": BCPolicy, "dagger": DAggerPolicy}[kind]
         try:
-            return cls.load(shipped if path is None else path)
+            return cls.load(POLICIES[kind].shipped_for(env) if path is None else path)
         except ValueError as err:
             raise PolicyLoadError(str(err)) from None
 
@@ -104,36 +113,47 @@ def make_expert(env: gym.Env | None, path: Path | None = None, drops: int = 1) -
     return expert
 
 
-class ObservationPrefix:
-    """A policy of ``TwinBody-v0``'s observation (32) flown on a longer one that starts with that
-    layout (``TwinBody-Goal-v0`` through ``FlatGoalObservation``): it sees the first 32 entries,
-    the target's orientation and yaw flag among them, and not the goal's hinge angles."""
+class ObservationLayout:
+    """A policy trained on one observation layout flown on an env of another; the first 32 entries
+    are ``TwinBody-v0``'s layout in both (:class:`~twinbody_gym.observation.Obs`):
+
+    - a policy of ``TwinBody-v0``'s observation (32) on the goal env's flat one (35) sees the first
+      32 entries: the target's orientation and yaw flag, not the goal's hinge angles;
+    - a policy of the goal env (35) on a 32-entry env gets the goal's hinge entries as zeros:
+      hinges free, as every target of those envs leaves them.
+    """
 
     def __init__(self, policy: Any, size: int = Obs.size) -> None:
         self.policy, self.size = policy, size
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        obs = np.asarray(observation)[..., : self.size]
+        obs = np.asarray(observation)
+        if obs.shape[-1] >= self.size:
+            obs = obs[..., : self.size]
+        else:
+            obs = np.concatenate([obs, np.zeros((*obs.shape[:-1], self.size - obs.shape[-1]), obs.dtype)], axis=-1)
         return self.policy.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
 
 
 def for_observation(policy: Any, entry: PolicyEntry, env: gym.Env) -> Any:
     """``policy`` as it can fly ``env``'s observations (see :attr:`PolicyEntry.obs_size`)."""
     size = env.observation_space.shape[0]
-    if entry.obs_size is None or size == entry.obs_size:
+    wanted = getattr(policy, "obs_size", entry.obs_size)
+    if wanted is None or size == wanted:
         return policy
-    if size > entry.obs_size:
-        return ObservationPrefix(policy, entry.obs_size)
-    raise PolicyLoadError(
-        f"the {entry.name} policy takes observations of {entry.obs_size} entries, the env gives {size}"
-    )
+    if {size, wanted} == {Obs.size, Obs.flat_goal_size}:
+        return ObservationLayout(policy, wanted)
+    raise PolicyLoadError(f"the {entry.name} policy takes observations of {wanted} entries, the env gives {size}")
 
 
 POLICIES: dict[str, PolicyEntry] = {
     e.name: e
     for e in (
         PolicyEntry("sac", load_sac, PRETRAINED_MODEL, "--model", obs_size=Obs.size),
-        PolicyEntry("dagger", _imitation("dagger"), PRETRAINED_DAGGER, "--dagger-model", obs_size=Obs.size),
+        PolicyEntry(
+            "dagger", _imitation("dagger"), PRETRAINED_DAGGER, "--dagger-model", obs_size=Obs.size,
+            shipped_by_env={env_id: PRETRAINED_GOAL_DAGGER for env_id in (GOAL_ENV_ID, *CASE_ENV_IDS.values())},
+        ),
         PolicyEntry("expert", make_expert, per_env=True),
         PolicyEntry("bc", _imitation("bc"), PRETRAINED_BC, "--bc-model", obs_size=Obs.size),
         PolicyEntry("zero", lambda env, path, drops=1: ZeroTorquePolicy()),

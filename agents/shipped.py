@@ -9,3 +9,6 @@ PRETRAINED_MODEL = PRETRAINED / "sac_TwinBody-v0.zip"
 PRETRAINED_BC = PRETRAINED / "bc_TwinBody-v0.pt"
 #: DAgger with the expert as labeller (``python -m agents.dagger``).
 PRETRAINED_DAGGER = PRETRAINED / "dagger_TwinBody-v0.pt"
+#: DAgger on the goal env's plan library (``python -m agents.dagger --env TwinBody-Goal-v0``): the
+#: learned policy of ``TwinBody-Goal-v0`` and of the Table I envs, whose targets are among its goals.
+PRETRAINED_GOAL_DAGGER = PRETRAINED / "dagger_TwinBody-Goal-v0.pt"

@@ -9,6 +9,11 @@ report (default ``docs/report/report.json``).
 
     python bench/dagger_seeds.py --seeds 0,1,2 --json bench/results/dagger_seeds.json
     python bench/dagger_seeds.py --epochs 40 --runs runs/dagger_seeds_e40 --json bench/results/dagger_seeds_e40.json
+    python bench/dagger_seeds.py --env TwinBody-Goal-v0 --runs runs/goal_dagger_seeds --json bench/results/goal_dagger_seeds.json
+
+On ``TwinBody-Goal-v0`` the runs train on the goal library, the expert's landings come from
+``docs/report/goal_report.json``, and each seed's policy also flies Table I's two drops
+(``TwinBody-Case1-v0``, ``TwinBody-Case2-v0``) and is summarised by goal kind.
 
 The last line is the mean over the seeds of DAgger's landings over the expert's.
 """
@@ -25,7 +30,10 @@ import numpy as np
 import evaluate
 from agents.dagger import BEST_FILE, DAggerConfig, DAggerPolicy, DAggerRun
 from agents.evaluation import run_policy
-from twinbody_gym.ids import ENV_ID
+from agents.registry import POLICIES, for_observation
+from twinbody_gym.goals import GOAL_KINDS
+from twinbody_gym.ids import CASE_ENV_IDS, ENV_ID, GOAL_ENV_ID
+from twinbody_gym.wrappers import make_flat
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,25 +43,41 @@ def main() -> None:
     parser.add_argument("--seeds", default="0,1,2", help="run seeds, comma-separated")
     parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "dagger_seeds", help="folder of the runs")
     parser.add_argument("--episodes", type=int, default=evaluate.DEFAULT_EPISODES, help="report drops flown")
-    parser.add_argument("--expert-report", type=Path, default=ROOT / "docs" / "report" / "report.json")
+    parser.add_argument("--env", default=ENV_ID, help=f"env id ({ENV_ID} or {GOAL_ENV_ID})")
+    parser.add_argument("--expert-report", type=Path, default=None, help="default: docs/report/ report of the env")
     parser.add_argument("--epochs", type=int, default=DAggerConfig().epochs, help="the recipe's passes of round 0")
     parser.add_argument("--workers", type=int, default=None, help="rollout processes of a run that trains")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
+    if args.expert_report is None:
+        args.expert_report = ROOT / "docs" / "report" / ("goal_report.json" if args.env == GOAL_ENV_ID else "report.json")
     drops = list(range(args.episodes))
     report = json.loads(args.expert_report.read_text())["drops"]
     expert = {d["seed"]: d["success"] for d in report if d["policy"] == "expert" and d["seed"] in set(drops)}
     if len(expert) != len(drops):
         raise SystemExit(f"{args.expert_report} lacks expert records of some of the {len(drops)} report drops")
-    env = gym.make(ENV_ID)
+    env = make_flat(args.env)
     runs = []
     for seed in (int(s) for s in args.seeds.split(",")):
-        config = DAggerConfig(seed=seed, epochs=args.epochs, workers=args.workers)
+        config = DAggerConfig(env_id=args.env, seed=seed, epochs=args.epochs, workers=args.workers)
         run = DAggerRun(config, args.runs / f"seed{seed}", progress=False)
         run.run()
-        best = run_policy(env, DAggerPolicy.load(run.dir / BEST_FILE), drops, f"seed {seed}", progress=False)
+        policy = DAggerPolicy.load(run.dir / BEST_FILE)
+        best = run_policy(env, policy, drops, f"seed {seed}", progress=False)
         cloned = run_policy(env, DAggerPolicy.load(run.model_file(0)), drops, f"cloning {seed}", progress=False)
         landed = [r.seed for r in best if r.success]
+        extra = {}
+        if args.env == GOAL_ENV_ID:
+            extra["by_goal_kind"] = {
+                k: f"{sum(r.success for r in best if r.goal_kind == k)}/{sum(r.goal_kind == k for r in best)}"
+                for k in GOAL_KINDS
+            }
+            extra["cases"] = {}
+            for case, case_id in CASE_ENV_IDS.items():
+                case_env = gym.make(case_id)
+                flown = run_policy(case_env, for_observation(policy, POLICIES["dagger"], case_env), [0], case_id,
+                                   progress=False)[0]  # fmt: skip
+                extra["cases"][f"case{case}"] = {"success": flown.success, "orientation_error_deg": flown.orientation_error_deg}
         runs.append(
             {
                 "seed": seed,
@@ -64,18 +88,20 @@ def main() -> None:
                 "cloning_report_success": float(np.mean([r.success for r in cloned])),
                 "landed_not_by_expert": sum(not expert[s] for s in landed),
                 "train_seconds": sum(r["seconds"] for r in run.log),
+                **extra,
             }
         )
         r = runs[-1]
         print(
             f"seed {seed}: best round {r['best_round']} (validation {max(r['validation_success']):.2f}); report drops "
             f"landed {r['report_landed']}/{len(drops)}, cloning {r['cloning_report_success']:.1%}; "
-            f"{r['train_seconds'] / 60:.1f} min",
+            f"{r['train_seconds'] / 60:.1f} min{'; Table I ' + str(r['cases']) if 'cases' in r else ''}",
             flush=True,
         )
     success = np.array([r["report_success"] for r in runs])
     expert_landed = int(sum(expert.values()))
     summary = {
+        "env": args.env,
         "epochs": args.epochs,
         "episodes": len(drops),
         "expert_landed": expert_landed,

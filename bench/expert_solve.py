@@ -1,11 +1,11 @@
-"""The expert on random drops of TwinBody-v0, one configuration against another, on the same drops.
+"""The expert on random drops of TwinBody-v0 (or of another env), one configuration against another, on the same drops.
 
 Arms (each an :class:`~twinbody_gym.expert.ExpertPolicy` configuration):
 
 * ``psi``: the paper's Ψ = 0 as the terminal set of every drop, no library (the problem 0.3.0
   solved; the cascade and the hold after the horizon are today's);
 * ``criterion``: the success criterion with margins as the terminal set, no library;
-* ``library``: the criterion, warm-started from the default plan library (the default expert);
+* ``library``: the criterion, warm-started from the env's shipped plan library (the default expert);
 * ``budget``: the same with at most 300 IPOPT iterations per plan (``iteration_budget``).
 
 Drop ``i`` is ``env.reset(seed=i)``: drops 0-99 are the bench drops, 0-199 the report's. For each arm
@@ -14,6 +14,10 @@ analytic model, the stage that produced it, IPOPT iterations, wall time of that 
 and the landing in MuJoCo (success, first contact).
 
     python bench/expert_solve.py [--drops 200] [--arms criterion,library,budget] [--workers 2] [--json PATH]
+    python bench/expert_solve.py --env TwinBody-Goal-v0 --drops 100 --arms criterion,library
+
+On ``TwinBody-Goal-v0`` each drop has its goal (drawn by the env from the same seed), the library
+is the goal library, and the summary also gives each arm by goal kind.
 
 One solve per core (CasADi and IPOPT are single-threaded); each process compiles the dynamics to
 C once, before its timed solves. Last lines: ``expert_plan_time_ratio`` (median plan time of the
@@ -26,6 +30,7 @@ with 0.3.0's cascade; its own bench is in git history (``git show 716da85:bench/
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
@@ -39,11 +44,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository r
 
 import twinbody_gym  # noqa: F401  (registers the envs)
 from twinbody_gym.expert import ExpertPolicy
+from twinbody_gym.goals import GOAL_KINDS
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.observation import Obs
 from twinbody_gym.ocp import TerminalSet
 from twinbody_gym.parallel import ProcessBackend
 from twinbody_gym.rollout import episode
+from twinbody_gym.wrappers import make_flat
 
 ARMS = {
     "psi": {"terminal": TerminalSet.exact(), "library": None},
@@ -65,9 +72,9 @@ def _expert(arm: str, env: gym.Env) -> ExpertPolicy:
     return _EXPERTS[arm]
 
 
-def run(items: list[tuple[str, int]]) -> list[dict]:
-    """Fly the drops ``(arm, seed)`` in this process."""
-    env = gym.make(ENV_ID)
+def run(env_id: str, items: list[tuple[str, int]]) -> list[dict]:
+    """Fly the drops ``(arm, seed)`` of ``env_id`` in this process."""
+    env = make_flat(env_id)
     records = []
     for arm, seed in items:
         expert = _expert(arm, env)
@@ -96,6 +103,7 @@ def run(items: list[tuple[str, int]]) -> list[dict]:
                 "max_rate": info["max_rate"],
                 "contact": f"{info['contact_body']}:{'/'.join(info['contact_faces'])}",
                 "energy": info["torque_energy_total"],
+                "goal_kind": info.get("goal_kind"),
             }
         )
     return records
@@ -121,11 +129,22 @@ def summarize(records: list[dict], arms: list[str]) -> dict[str, dict]:
             "landed_among_criterion_plans": sum(r["landed"] for r in bench if r["meets_criterion"])
             / max(sum(r["meets_criterion"] for r in bench), 1),
         }
+        kinds = [k for k in GOAL_KINDS if any(r["goal_kind"] == k for r in rows)]
+        if kinds:  # a goal env
+            out[arm]["by_goal_kind"] = {
+                k: {
+                    "drops": sum(r["goal_kind"] == k for r in rows),
+                    "landed": sum(r["landed"] for r in rows if r["goal_kind"] == k),
+                    "plan_time_median_s": float(np.median([r["plan_time"] for r in rows if r["goal_kind"] == k])),
+                }
+                for k in kinds
+            }
     return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default=ENV_ID, help=f"env id (default {ENV_ID})")
     parser.add_argument("--drops", type=int, default=200, help="drops 0..N-1 (the first 100 are the bench drops)")
     parser.add_argument("--arms", default="criterion,library,budget", help=f"comma-separated, of {sorted(ARMS)}")
     parser.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
@@ -140,10 +159,10 @@ def main() -> None:
     started = time.time()
     # Chunks of one drop per arm, interleaved: every process meets every arm, and each arm's solves
     # share the cores the same way.
-    records = backend.map(run, items, chunk=len(arms), desc="expert drops", unit="drop")
+    records = backend.map(functools.partial(run, args.env), items, chunk=len(arms), desc="expert drops", unit="drop")
     summary = summarize(records, arms)
     print(
-        f"{args.drops} drops of TwinBody-v0 (seeds 0-{args.drops - 1}), {backend.workers} processes, {time.time() - started:.0f} s"
+        f"{args.drops} drops of {args.env} (seeds 0-{args.drops - 1}), {backend.workers} processes, {time.time() - started:.0f} s"
     )
     header = f"{'arm':10s} {'meet crit.':>10s} {'meet set':>9s} {'landed':>7s} | {'landed':>7s} {'R first':>7s} {'median s':>8s} {'p95 s':>6s}"
     print(f"{'':10s} {'(bench drops 0-' + str(BENCH_DROPS - 1) + ')':>28s} | (all {args.drops} drops)")
@@ -153,6 +172,9 @@ def main() -> None:
             f"{arm:10s} {s['bench_meet_criterion_in_model']:10d} {s['bench_meet_terminal_set']:9d} {s['bench_landed']:7d} | "
             f"{100 * s['landed_fraction']:6.1f}% {s['R_body_first']:7d} {s['plan_time_median_s']:8.2f} {s['plan_time_p95_s']:6.2f}"
         )
+    for arm, s in summary.items():
+        for kind, k in s.get("by_goal_kind", {}).items():
+            print(f"  {arm:10s} {kind:18s} landed {k['landed']:3d}/{k['drops']:3d}, plan median {k['plan_time_median_s']:.2f} s")
     last = arms[-1]
     print(f"not solved by '{last}' (seed: height m, tilt deg, best residual, NLPs tried, IPOPT iterations, landed):")
     for r in records:

@@ -14,10 +14,15 @@ import torch as th
 from agents import dagger
 from agents.bc import PRETRAINED_BC, BCPolicy
 from agents.dagger import DAggerConfig, DAggerError, DAggerPolicy, DAggerRun, features
+from agents.registry import POLICIES, for_observation
+from agents.shipped import PRETRAINED_GOAL_DAGGER
 from twinbody_gym import posture
 from twinbody_gym.expert import ExpertPolicy
-from twinbody_gym.library import DEFAULT_LIBRARY, PlanLibrary
+from twinbody_gym.ids import GOAL_ENV_ID
+from twinbody_gym.library import DEFAULT_LIBRARIES, DEFAULT_LIBRARY, PlanLibrary
 from twinbody_gym.observation import Obs
+from twinbody_gym.symmetry import mirror_observation
+from twinbody_gym.wrappers import make_flat
 
 TINY = {"drops": 12, "epochs": 2, "eval_episodes": 4, "hidden": [32, 32], "workers": 1}
 
@@ -165,3 +170,62 @@ def test_the_shipped_dagger_policy_loads_and_acts() -> None:
     spread = json.loads((Path(__file__).parent.parent / "bench" / "results" / "dagger_seeds.json").read_text())
     best = max(spread["runs"], key=lambda r: max(r["validation_success"]))
     assert config.seed == best["seed"] and policy.meta["dagger"]["validation_success"] == max(best["validation_success"])
+
+
+# ---------------------------------------------------------------------- goals
+@pytest.fixture(scope="module")
+def tiny_goal_run(tmp_path_factory) -> DAggerRun:
+    config = DAggerConfig(env_id=GOAL_ENV_ID, rounds=2, **TINY)
+    run = DAggerRun(config, tmp_path_factory.mktemp("goal_dagger"), progress=False)
+    run.run()
+    return run
+
+
+def test_a_goal_run_trains_on_the_goal_library_and_sees_the_goals_hinges(tiny_goal_run: DAggerRun) -> None:
+    assert tiny_goal_run.config.library_path() == DEFAULT_LIBRARIES[GOAL_ENV_ID]
+    with np.load(tiny_goal_run.round_file(0)) as saved:
+        obs, seeds = saved["obs"], saved["seed"]
+    assert obs.shape[1] == Obs.flat_goal_size and len(seeds) == TINY["drops"]
+    policy = DAggerPolicy.load(tiny_goal_run.dir / dagger.BEST_FILE)
+    assert policy.obs_size == Obs.flat_goal_size and policy.obs_mean.shape == (dagger.GOAL_FEATURES,)
+    # The goal's hinge angles are inputs: another hinge goal, another action.
+    fixed = obs[obs[:, Obs.hinges_fixed] > 0.5][:1]
+    assert len(fixed), "the tiny run's drops have a goal with hinge angles"
+    other = fixed.copy()
+    other[:, Obs.theta_R_target] += [0.5, 0.2]
+    assert not np.allclose(policy.predict(fixed)[0], policy.predict(other)[0])
+
+
+def test_goal_features_ignore_a_turn_about_the_vertical_and_mirror_the_hinge_goal() -> None:
+    obs, _ = make_flat(GOAL_ENV_ID).reset(seed=5, options={"goal": "case2_posture"})
+    turn = posture.rotation_from_vector([0, 0, 0.7])
+    turned = obs.copy()
+    for block in (Obs.R_L, Obs.R_target):
+        turned[block] = (turn @ obs[block].reshape(3, 3)).ravel()
+    f = features(th.as_tensor(np.stack([obs, turned, mirror_observation(obs)])))
+    assert f.shape == (3, dagger.GOAL_FEATURES)
+    np.testing.assert_allclose(f[0], f[1], atol=1e-12)
+    # the goal's θR2 and its distance change sign in the mirror image, θR1's do not
+    goal = slice(dagger.FEATURES, dagger.GOAL_FEATURES)
+    np.testing.assert_allclose(f[2, goal], f[0, goal] * th.tensor([1.0, 1.0, -1.0, 1.0, -1.0], dtype=f.dtype), atol=1e-12)
+
+
+def test_the_goal_dagger_flies_the_table_i_envs_through_the_observation_layout(tmp_path: Path) -> None:
+    """``evaluate.py --env TwinBody-Case2-v0 --policies dagger`` flies the policy shipped for the
+    goal env (Table I's targets are among its goals), its hinge goal entries zero (free)."""
+    import evaluate
+
+    out = tmp_path / "case2.json"
+    assert evaluate.main(["--env", "TwinBody-Case2-v0", "--policies", "dagger", "--episodes", "1", "--no-progress",
+                          "--json", str(out)]) == 0  # fmt: skip
+    report = json.loads(out.read_text())
+    assert report["dagger_model"].endswith(PRETRAINED_GOAL_DAGGER.name)
+    assert all(report["cases"][c]["dagger"]["model"].endswith(PRETRAINED_GOAL_DAGGER.name) for c in ("case1", "case2"))
+    policy = DAggerPolicy.load(PRETRAINED_GOAL_DAGGER)
+    flown = for_observation(policy, POLICIES["dagger"], gym.make("TwinBody-Case2-v0"))
+    obs, _ = gym.make("TwinBody-Case2-v0").reset()
+    padded = np.r_[obs, 0.0, 0.0, 0.0]
+    np.testing.assert_array_equal(flown.predict(obs)[0], policy.predict(padded)[0])
+    v0 = for_observation(DAggerPolicy.load(dagger.PRETRAINED_DAGGER), POLICIES["dagger"], make_flat(GOAL_ENV_ID))
+    goal_obs, _ = make_flat(GOAL_ENV_ID).reset(seed=1)
+    np.testing.assert_array_equal(v0.predict(goal_obs)[0], v0.policy.predict(goal_obs[: Obs.size])[0])

@@ -93,7 +93,9 @@ def test_behaviour_cloning_fits_the_expert_and_round_trips(datasets_root, monkey
 
 def test_the_goal_envs_dataset_stores_dict_observations_that_replay(tmp_path, monkeypatch):
     from twinbody_gym.ids import GOAL_ENV_ID
-    from twinbody_gym.seeds import GOAL_DATA_SEED
+    from twinbody_gym.library import DEFAULT_LIBRARIES, PlanLibrary
+
+    seeds = PlanLibrary.load(DEFAULT_LIBRARIES[GOAL_ENV_ID]).solved_seeds()  # the goal library's drops
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
     dataset = ds.build("twinbody/TwinBody-Goal-v0/test-v0", episodes=1, workers=1, progress=False, env_id=GOAL_ENV_ID)
@@ -102,7 +104,7 @@ def test_the_goal_envs_dataset_stores_dict_observations_that_replay(tmp_path, mo
     for i, episode in enumerate(dataset.iterate_episodes()):
         assert set(episode.observations) == {"observation", "achieved_goal", "desired_goal"}
         assert set(ds.GOAL_INFO_KEYS) <= set(episode.infos)
-        obs, _ = env.reset(seed=GOAL_DATA_SEED + i)  # the seed draws the goal and the drop again
+        obs, _ = env.reset(seed=seeds[i])  # the seed draws the goal and the drop again
         np.testing.assert_array_equal(obs["desired_goal"], episode.observations["desired_goal"][0])
         for action in episode.actions:
             obs, _, terminated, _, info = env.step(action)

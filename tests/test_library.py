@@ -16,6 +16,7 @@ from twinbody_gym import posture
 from twinbody_gym.cases import Drop, random_drop
 from twinbody_gym.dynamics import TwinBodyDynamics
 from twinbody_gym.expert import ExpertPolicy
+from twinbody_gym.goals import goal_vector
 from twinbody_gym.library import DEFAULT_LIBRARY, LIBRARY_SEED_BASE, LibraryError, PlanLibrary, PlanRecord, gravity_in_L
 from twinbody_gym.ocp import LandingOCP, Solution, TerminalSet
 from twinbody_gym.params import TwinBodyParams
@@ -319,9 +320,10 @@ def test_a_drop_the_library_holds_is_served_from_it_without_a_solve() -> None:
 
 
 # ---------------------------------------------------------------------- format versions
-def test_a_version_1_file_reads_with_status_and_stage_by_name_and_saves_as_version_2(tmp_path) -> None:
+def test_a_version_1_file_reads_with_status_and_stage_by_name_and_saves_as_version_3(tmp_path) -> None:
     """The shipped library is a version 1 file (indices into the 0.6.0 tuples): it reads with the
-    names, and written again it is version 2 with the same rows, whatever the solver's stage order."""
+    names and every drop with the header's goal, and written again it is version 3 with the same
+    rows, whatever the solver's stage order."""
     with np.load(DEFAULT_LIBRARY) as data:
         assert json.loads(str(data["header"]))["format_version"] == 1
         raw_status, raw_stage = data["status"][:50], data["stage"][:50]
@@ -330,13 +332,14 @@ def test_a_version_1_file_reads_with_status_and_stage_by_name_and_saves_as_versi
     v1_stages = ("warm_start", "library", "soft", "continuation", "loops", "relaxed")
     assert list(library.rows["status"][:50]) == [v1_statuses[i] for i in raw_status]
     assert list(library.rows["stage"][:50]) == [v1_stages[i] if i >= 0 else "" for i in raw_stage]
+    np.testing.assert_array_equal(library.rows["goal"], np.tile(goal_vector(face_target("back")), (len(library), 1)))
     small = PlanLibrary(library.header, {k: v[:50] for k, v in library.rows.items()})
-    path = tmp_path / "v2.npz"
+    path = tmp_path / "v3.npz"
     small.save(path)
     with np.load(path) as data:
-        assert json.loads(str(data["header"]))["format_version"] == 2
+        assert json.loads(str(data["header"]))["format_version"] == 3
         assert list(data["stage"]) == list(small.rows["stage"])  # names on disk, not indices
     again = PlanLibrary.load(path)
-    for name in ("seed", "status", "stage", "tau", "height"):
+    for name in ("seed", "status", "stage", "tau", "height", "goal", "hinge_error_deg"):
         np.testing.assert_array_equal(again.rows[name], small.rows[name])
     assert again.summary()["solved_by_stage"] == small.summary()["solved_by_stage"]

@@ -451,7 +451,7 @@ def test_demonstrations_are_the_library_plans_flown_without_a_solve(tmp_path: Pa
     ("argv", "message"),
     [
         (["--demo-library", "missing.npz"], r"plan library missing\.npz does not exist"),
-        (["--env", "TwinBody-Case1-v0"], r"TwinBody-Case1-v0 has an orientation target, which no plan library serves"),
+        (["--env", "TwinBody-Case1-v0"], r"plans_TwinBody-v0\.npz holds drops of TwinBody-v0, not of TwinBody-Case1-v0"),
         (["--demo-library", "OTHER"], r"was solved for tau_max="),
     ],
 )

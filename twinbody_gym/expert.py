@@ -27,12 +27,14 @@ import numpy as np
 from twinbody_gym import posture
 from twinbody_gym.cases import REST_TOLERANCE, Drop
 from twinbody_gym.dynamics import TwinBodyDynamics
+from twinbody_gym.goals import target_from_vector
+from twinbody_gym.ids import CASE_ENV_IDS, ENV_ID
 from twinbody_gym.library import PlanLibrary
 from twinbody_gym.observation import Obs
 from twinbody_gym.ocp import LandingOCP, Solution, TerminalSet, Weights
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.posture import Array
-from twinbody_gym.targets import FACE_NORMALS, Target, face_target
+from twinbody_gym.targets import Target
 
 
 @dataclass
@@ -53,10 +55,11 @@ class ExpertPolicy:
         control_period: the env's control period ``env.unwrapped.dt`` (s); any the env accepts.
         weights: OCP torque weights (Table III).
         terminal: the OCP's terminal set (default: per target, see :class:`TerminalSet`).
-        library: ``"default"`` (the shipped library where it fits these parameters and control
-            period, otherwise none, with a warning), a path or a :class:`PlanLibrary` (refused with
-            :class:`~twinbody_gym.library.LibraryError` if it does not fit), or ``None``.
+        library: ``"default"`` (the library shipped for ``env_id`` where it fits these parameters
+            and control period, otherwise none, with a warning), a path or a :class:`PlanLibrary`
+            (refused with :class:`~twinbody_gym.library.LibraryError` if it does not fit), or ``None``.
         target: the env's target face, to check an explicit library against.
+        env_id: the env whose shipped library ``"default"`` means (default ``TwinBody-v0``'s).
         iteration_budget: IPOPT iterations a plan may spend (see :class:`LandingOCP`); ``None``: the
             whole cascade, as long as it takes.
         jit: compile the NLP's dynamics to C (pays from about 20 drops in a process).
@@ -75,6 +78,7 @@ class ExpertPolicy:
         iteration_budget: int | None = None,
         jit: bool = False,
         ocp: LandingOCP | None = None,
+        env_id: str = ENV_ID,
     ) -> None:
         self.params = params or TwinBodyParams()
         self.control_period = control_period
@@ -84,7 +88,7 @@ class ExpertPolicy:
                 weights,
                 control_period=control_period,
                 terminal=terminal,
-                library=self._library(library, target),
+                library=self._library(library, target, env_id),
                 iteration_budget=iteration_budget,
                 jit=jit,
             )
@@ -96,24 +100,27 @@ class ExpertPolicy:
         self.deviation: dict[int, Array | None] = {}
         self._last: dict[int, tuple[float, Array]] = {}
 
-    def _library(self, library: str | Path | PlanLibrary | None, target: str | None) -> PlanLibrary | None:
+    def _library(
+        self, library: str | Path | PlanLibrary | None, target: str | None, env_id: str
+    ) -> PlanLibrary | None:
         if library is None:
             return None
         if isinstance(library, PlanLibrary):
             library.check(self.params, self.control_period, target)
             return library
         if library == "default":
-            return PlanLibrary.default(self.params, self.control_period, target)
+            return PlanLibrary.default(self.params, self.control_period, target, env_id)
         return PlanLibrary.load(library, self.params, self.control_period, target)
 
     @classmethod
     def for_env(cls, env, **kwargs) -> ExpertPolicy:
-        """An expert matched to ``env``'s parameters, control period and target."""
+        """An expert matched to ``env``'s parameters, control period, target and shipped library."""
         base = env.unwrapped
         target = base.default_target.face if base.default_target.yaw_free else None
-        if target is None and kwargs.get("library", "default") == "default":
-            kwargs["library"] = None  # the default library is for face targets only
-        return cls(base.params, base.dt, target=target, **kwargs)
+        env_id = env.spec.id if env.spec is not None else ENV_ID
+        if target is None and env_id in CASE_ENV_IDS.values() and kwargs.get("library", "default") == "default":
+            kwargs["library"] = None  # no shipped library holds the Table I envs' orientation targets
+        return cls(base.params, base.dt, target=target, env_id=env_id, **kwargs)
 
     # ------------------------------------------------------------------ the SB3-style interface
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
@@ -210,14 +217,9 @@ class ExpertPolicy:
 
     @staticmethod
     def _target_from_obs(obs: Array) -> Target:
-        R_t = obs[Obs.R_target].reshape(3, 3)
-        fixed = len(obs) >= Obs.flat_goal_size and obs[Obs.hinges_fixed] > 0.5
-        theta_R = tuple(obs[Obs.theta_R_target]) if fixed else None
-        if obs[Obs.yaw_free] < 0.5:
-            return Target(name="orientation", R=R_t, theta_R=theta_R)
-        n = R_t.T @ np.array([0.0, 0.0, -1.0])  # the body-frame normal that the target puts down
-        face = min(FACE_NORMALS, key=lambda f: np.linalg.norm(np.asarray(FACE_NORMALS[f]) - n))
-        return face_target(face, theta_R)
+        if len(obs) >= Obs.flat_goal_size:
+            return target_from_vector(obs[Obs.goal])
+        return target_from_vector(np.r_[obs[Obs.R_target], obs[Obs.yaw_free], 0.0, 0.0, 0.0])  # hinges free
 
     def _plan(self, obs: Array, t: float, warm_start: list[Array] | None = None) -> Plan:
         x0 = self._state_from_obs(obs)
@@ -266,7 +268,7 @@ def process_expert(env: Any, jit: bool, library: str = "default") -> ExpertPolic
     (a path, or the default library where it fits): built once per worker process and reused, so
     its compiled NLPs are too."""
     base = env.unwrapped
-    key = (base.params, base.dt, jit, library)
+    key = (env.spec.id if env.spec is not None else None, base.params, base.dt, jit, library)
     if key not in _EXPERTS:
         _EXPERTS[key] = ExpertPolicy.for_env(env, jit=jit, library=library)
     return _EXPERTS[key]

@@ -72,6 +72,22 @@ def goal_vector(target: Target) -> Array:
     return g
 
 
+def target_from_vector(goal: ArrayLike) -> Target:
+    """The target of a goal vector (13,), the inverse of :func:`goal_vector`: a face goal is the
+    face whose outward normal the vector's orientation puts down (the nearest, so that a vector
+    read back from float32 storage still names it), an orientation goal its matrix."""
+    g = np.asarray(goal, dtype=float)
+    if g.shape != (Goal.size,) or not np.all(np.isfinite(g)):
+        raise ValueError(f"a goal vector has {Goal.size} finite entries, got {goal!r}")
+    R = g[Goal.R].reshape(3, 3)
+    theta_R = tuple(g[Goal.theta_R]) if g[Goal.hinges_fixed] > 0.5 else None
+    if g[Goal.yaw_free] < 0.5:
+        return Target(name="orientation", R=R, theta_R=theta_R)  # type: ignore[arg-type]
+    down = R.T @ np.array([0.0, 0.0, -1.0])  # the body-frame direction the goal puts down
+    face = min(FACE_NORMALS, key=lambda f: float(np.linalg.norm(np.asarray(FACE_NORMALS[f]) - down)))
+    return face_target(face, theta_R)
+
+
 def achieved_goal(R_L: ArrayLike, theta_R: ArrayLike, desired: ArrayLike) -> Array:
     """The achieved goal (13,) of a state with L-body orientation ``R_L`` and hinge angles ``theta_R``,
     in the terms of the goal ``desired`` (its flags)."""

@@ -4,7 +4,9 @@
 ENV_ID = "TwinBody-v0"
 #: The paper's Table I cases, by case number.
 CASE_ENV_IDS = {1: "TwinBody-Case1-v0", 2: "TwinBody-Case2-v0"}
+#: Random drops as they happen: spin at release, sensor noise, motor lag, model errors.
+ROBUST_ENV_ID = "TwinBody-Robust-v0"
 #: The ids whose observation is a flat vector (Obs).
-ENV_IDS = (ENV_ID, *CASE_ENV_IDS.values())
+ENV_IDS = (ENV_ID, *CASE_ENV_IDS.values(), ROBUST_ENV_ID)
 #: Random drops, a desired posture drawn per episode; Dict observations (the goal convention).
 GOAL_ENV_ID = "TwinBody-Goal-v0"

@@ -10,7 +10,9 @@ Kinematic tree (paper Sec. II, Fig. 1-2)::
                  R's centre of mass is (0, l/2, 0) in R's frame, so θR1 = 0 is open flat and θR1 = π
                  closed (the two centres of mass coincide: the bodies never collide with each other).
 
-Two motors ``tau_x`` (drives θR1) and ``tau_y`` (drives θR2) take torques in N·m within ±tau_max.
+Two motors ``tau_x`` (drives θR1) and ``tau_y`` (drives θR2) take torques in N·m within ±tau_max;
+with a ``motor_time_constant`` the applied torque follows the command as a first-order lag (MuJoCo's
+``filter`` actuator dynamics, integrated by RK4 with the rest: the torque is the actuator's activation state).
 The only other force is gravity; a ground plane catches the device at z = 0.
 """
 
@@ -32,8 +34,9 @@ def _fmt(*values: float) -> str:
     return " ".join(f"{v:.12g}" for v in values)
 
 
-def build_mjcf(params: TwinBodyParams) -> str:
-    """The MJCF XML string of the twin-body system for ``params``."""
+def build_mjcf(params: TwinBodyParams, motor_time_constant: float = 0.0) -> str:
+    """The MJCF XML string of the twin-body system for ``params`` (motors with a first-order lag of
+    ``motor_time_constant`` seconds; 0: the torque applied at once)."""
     p = params
     half = (p.width / 2, p.length / 2, p.thickness / 2)
     c = p.com_offset
@@ -84,13 +87,22 @@ def build_mjcf(params: TwinBodyParams) -> str:
     <exclude body1="L" body2="R"/>
   </contact>
   <actuator>
-    <motor name="tau_x" joint="theta_R1" ctrlrange="{-p.tau_max:.12g} {p.tau_max:.12g}"/>
-    <motor name="tau_y" joint="theta_R2" ctrlrange="{-p.tau_max:.12g} {p.tau_max:.12g}"/>
+{_motors(p, motor_time_constant)}
   </actuator>
 </mujoco>
 """
 
 
-def build_model(params: TwinBodyParams) -> mujoco.MjModel:
-    """Compile the MJCF of ``params`` into an ``MjModel``."""
-    return mujoco.MjModel.from_xml_string(build_mjcf(params))
+def _motors(p: TwinBodyParams, time_constant: float) -> str:
+    limits = f'ctrlrange="{-p.tau_max:.12g} {p.tau_max:.12g}"'
+    if time_constant <= 0:
+        return "\n".join(f'    <motor name="{a}" joint="{j}" {limits}/>' for a, j in zip(ACTUATOR_NAMES, HINGE_NAMES))
+    return "\n".join(
+        f'    <general name="{a}" joint="{j}" {limits} dyntype="filter" dynprm="{time_constant:.12g}" gainprm="1"/>'
+        for a, j in zip(ACTUATOR_NAMES, HINGE_NAMES)
+    )
+
+
+def build_model(params: TwinBodyParams, motor_time_constant: float = 0.0) -> mujoco.MjModel:
+    """Compile the MJCF of ``params`` into an ``MjModel`` (see :func:`build_mjcf`)."""
+    return mujoco.MjModel.from_xml_string(build_mjcf(params, motor_time_constant))

@@ -39,3 +39,10 @@ class FlatGoalObservation(gym.ObservationWrapper):
 
     def observation(self, observation: dict[str, NDArray[np.float64]]) -> NDArray[np.float64]:
         return np.concatenate([observation["observation"], observation["desired_goal"]])
+
+
+def make_flat(env_id: str, **kwargs: object) -> gym.Env:
+    """``gym.make(env_id, **kwargs)``, a goal env's ``Dict`` observation flattened
+    (:class:`FlatGoalObservation`): the one-vector observation that ``evaluate.py`` and DAgger fly."""
+    env = gym.make(env_id, **kwargs)
+    return FlatGoalObservation(env) if isinstance(env.observation_space, spaces.Dict) else env

@@ -40,11 +40,22 @@ class Ground:
         params: the parameters the model was built from.
         contact_tolerance: height band (m) above the lowest vertex that counts as touching, to name
             the landing face, edge or corner.
+        extra_reach: how much farther (m) than ``params.reach`` a point of the device may be from
+            its centre of mass: the room that masses and centres of mass other than the nominal
+            ones (``twinbody_gym.perturbations``) can take.
     """
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, params: TwinBodyParams, contact_tolerance: float):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        params: TwinBodyParams,
+        contact_tolerance: float,
+        extra_reach: float = 0.0,
+    ):
         self.model, self.data, self.params = model, data, params
         self.contact_tolerance = contact_tolerance
+        self.reach = params.reach + extra_reach
         self._body_L = model.body(BODY_NAMES[0]).id
         geom_ids = [model.geom(name).id for name in BODY_NAMES]
         if geom_ids[1] != geom_ids[0] + 1:
@@ -84,7 +95,7 @@ class Ground:
     def contact_free_steps(self) -> int:
         """How many physics steps from now the device surely stays clear of the ground."""
         d, h, g = self.data, self.model.opt.timestep, self.params.gravity
-        z = d.subtree_com[self._body_L, 2] - self.params.reach - _REACH_MARGIN
+        z = d.subtree_com[self._body_L, 2] - self.reach - _REACH_MARGIN
         vz = d.subtree_linvel[self._body_L, 2]
         if z <= 0.0:
             return 0
@@ -96,13 +107,13 @@ class Ground:
         """Step up to ``nstep`` physics steps; stop at the first ground contact (True if it happened)."""
         m, d = self.model, self.data
         for _ in range(nstep):
-            qpos, qvel, time = d.qpos.copy(), d.qvel.copy(), d.time
+            qpos, qvel, act, time = d.qpos.copy(), d.qvel.copy(), d.act.copy(), d.time
             before = self.lowest_height()
             mujoco.mj_step(m, d)
             mujoco.mj_kinematics(m, d)
             after = self.lowest_height()
             if after <= 0.0:
-                d.qpos[:], d.qvel[:], d.time = qpos, qvel, time
+                d.qpos[:], d.qvel[:], d.act[:], d.time = qpos, qvel, act, time  # act: the lagging motors' torques
                 self._integrate_to_contact(before, after)
                 return True
         return False

@@ -167,7 +167,8 @@ class TwinBodyGoalEnv(TwinBodyEnv):
     def step(self, action: Any) -> tuple[dict, float, bool, bool, dict[str, Any]]:
         flat, _, terminated, truncated, info = super().step(action)
         obs = self._dict_obs(flat)
-        rates = np.r_[flat[Obs.omega_L], flat[Obs.omega_R], flat[Obs.theta_R_dot]]
+        true = self.true_observation  # the reward and the achieved goal: the true state, not the sensors'
+        rates = np.r_[true[Obs.omega_L], true[Obs.omega_R], true[Obs.theta_R_dot]]
         info["landed"] = terminated
         info["landing_rates"] = float(np.linalg.norm(rates)) if terminated else 0.0
         reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info))
@@ -177,9 +178,10 @@ class TwinBodyGoalEnv(TwinBodyEnv):
         return obs, reward, terminated, truncated, info
 
     def _dict_obs(self, flat: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+        true = self.true_observation  # the same as flat unless sensor perturbations are on
         return {
             "observation": flat[STATE].copy(),
-            "achieved_goal": achieved_goal(flat[Obs.R_L], flat[Obs.theta_R], self._goal),
+            "achieved_goal": achieved_goal(true[Obs.R_L], true[Obs.theta_R], self._goal),
             "desired_goal": self._goal.copy(),
         }
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import sys
@@ -19,6 +20,7 @@ from twinbody_gym.envs.ground import Ground
 from twinbody_gym.model import ACTUATOR_NAMES, BODY_NAMES, build_model
 from twinbody_gym.observation import Obs
 from twinbody_gym.params import TwinBodyParams
+from twinbody_gym.perturbations import EpisodeDraw, Perturbations, lagged_energy, sensed
 from twinbody_gym.success import first_contact_on_face, landing_success
 from twinbody_gym.targets import Target
 
@@ -134,12 +136,30 @@ class TwinBodyEnv(gym.Env):
     | ``max_flight_time``  | ``3.0``           | truncation after this much flight (s)                       |
     | ``params``           | ``TwinBodyParams()`` | all physical parameters                                  |
     | ``**physics``        |                   | any :class:`TwinBodyParams` field, e.g. ``tau_max=2e-3``    |
+    | ``perturbations``    | ``None``          | a :class:`~twinbody_gym.perturbations.Perturbations` (all off) |
+    | ``release_spin``     | ``0``             | largest L-body body rate at release (rad/s; direction uniform) |
+    | ``imu_orientation_noise`` | ``0``        | std of the observed ``R_L``'s error per step, per axis (rad) |
+    | ``imu_orientation_bias``  | ``0``        | std of the observed ``R_L``'s error fixed per episode (rad)  |
+    | ``imu_rate_noise``   | ``0``             | std of the observed ``ω_L``, ``ω_R`` noise per step (rad/s) |
+    | ``imu_rate_bias``    | ``0``             | std of their offset fixed per episode (rad/s)               |
+    | ``encoder_resolution`` | ``0``           | the observed hinge angles rounded to multiples of it (rad)  |
+    | ``motor_time_constant`` | ``0``          | first-order lag of the applied torque behind the command (s) |
+    | ``mass_spread``      | ``0``             | each body's mass times U(1 - s, 1 + s) per episode (-)      |
+    | ``inertia_spread``   | ``0``             | each body's inertia times U(1 - s, 1 + s) per episode (-)   |
+    | ``com_offset``       | ``0``             | each body's CoM shifted by U(-c, c) per axis per episode (m) |
     | ``render_mode``      | ``None``          | ``"human"``, ``"rgb_array"`` or ``"depth_array"``           |
     | ``width, height``    | ``480, 480``      | rendered image size (pixels)                                |
     | ``camera_name``      | ``"track"``       | camera that follows the centre of mass (``None``: free cam) |
 
+    The perturbations (:mod:`twinbody_gym.perturbations`, ``TwinBody-Robust-v0`` turns them all on)
+    are drawn from the env's generator after the drop, so a seed gives the same drop at every level;
+    the model errors are in MuJoCo only (``params`` stays nominal, for the controllers), the sensor
+    errors in the observation only (the landing info and the reward use the true state), and the
+    torque energy is that of the applied torque.
+
     ## Version History
 
+    - v0 (0.9.0): the perturbation arguments, all off by default. Results unchanged.
     - v0 (0.8.0): ``info["hinge_error_deg"]`` on the landing step (always 0: the targets of v0
       leave the hinges free). Results unchanged.
     - v0 (0.4.0): truncation after ``max_flight_time`` seconds by the env itself (was 300 steps of
@@ -164,15 +184,23 @@ class TwinBodyEnv(gym.Env):
         contact_tolerance: float = 1e-3,
         max_flight_time: float = MAX_FLIGHT_TIME,
         params: TwinBodyParams | None = None,
+        perturbations: Perturbations | dict[str, float] | None = None,
         render_mode: str | None = None,
         width: int = 480,
         height: int = 480,
         camera_name: str | None = "track",
         **physics: Any,
     ) -> None:
+        named = {k: physics.pop(k) for k in list(physics) if k in Perturbations.names()}
+        if isinstance(perturbations, dict):
+            perturbations = Perturbations(**perturbations)
+        self.perturbations = dataclasses.replace(perturbations or Perturbations(), **named)
         base = params or TwinBodyParams()
         self.params = base.replace(**physics) if physics else base
         p = self.params
+        pert = self.perturbations
+        # Masses and centres of mass off their nominal values move the device's CoM among its points.
+        extra_reach = pert.mass_spread * p.length + math.sqrt(3.0) * pert.com_offset
         if case is not None and case not in (1, 2):
             raise ValueError(f"case must be 1, 2 or None, got {case!r}")
         self.case = case
@@ -180,11 +208,12 @@ class TwinBodyEnv(gym.Env):
         lo, hi = (float(v) for v in height_range)
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
             raise ValueError(f"height_range must be (low, high) with 0 < low <= high, got {height_range!r}")
-        if case is None and lo <= p.reach:
+        if case is None and lo <= p.reach + extra_reach:
             # A random posture can put a point of the device `reach` below its CoM.
+            reach = p.reach + extra_reach
             raise ValueError(
                 f"height_range low end {lo!r} m cannot hold the device: a random posture puts its lowest "
-                f"point up to {p.reach:.4f} m below the centre of mass; use a low end above {p.reach:.4f} m"
+                f"point up to {reach:.4f} m below the centre of mass; use a low end above {reach:.4f} m"
             )
         if not (math.isfinite(max_flight_time) and max_flight_time > 0):
             raise ValueError(f"max_flight_time must be a finite number > 0 (s), got {max_flight_time!r}")
@@ -213,12 +242,16 @@ class TwinBodyEnv(gym.Env):
         self.velocity_weight = float(velocity_weight)
         self.contact_tolerance = float(contact_tolerance)
 
-        self.model = build_model(p)
+        self.model = build_model(p, pert.motor_time_constant)
         self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
         self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
         self.data = mujoco.MjData(self.model)
         self._body_L, self._body_R = (self.model.body(name).id for name in BODY_NAMES)
-        self._ground = Ground(self.model, self.data, p, self.contact_tolerance)
+        self._ground = Ground(self.model, self.data, p, self.contact_tolerance, extra_reach)
+        m = self.model
+        self._nominal_model = (m.body_mass.copy(), m.body_inertia.copy(), m.body_ipos.copy())
+        self._draw = EpisodeDraw.none()  # until a reset draws
+        self._noisy = pert.observation_noise
 
         self.metadata = {**self.metadata, "render_fps": round(control_frequency)}
         self.action_space = spaces.Box(-1.0, 1.0, shape=(len(ACTUATOR_NAMES),), dtype=np.float32)
@@ -239,6 +272,8 @@ class TwinBodyEnv(gym.Env):
         self._energy_total = 0.0
         self._landed = False
         self._obs = np.zeros(32)
+        #: The last observation as it truly is, before the sensors' errors (the same array without them).
+        self.true_observation = np.zeros(32)
 
     # ------------------------------------------------------------------ properties
     @property
@@ -261,6 +296,12 @@ class TwinBodyEnv(gym.Env):
             case_drop(self.case) if self.case else random_drop(self.np_random, self.params, target, self.height_range)
         )
         drop = drop_with_options(base, options, target, self.params)
+        # The perturbations after the drop: a seed gives the same drop at every level of them.
+        self._draw = EpisodeDraw.draw(self.perturbations, self.np_random)
+        if self.perturbations.release_spin > 0 and "velocity" not in options:
+            euler_rates = posture.body_rates_to_euler_rates(drop.posture[:3], self._draw.spin)
+            drop = dataclasses.replace(drop, velocity=np.r_[euler_rates, 0.0, 0.0])
+        self._set_model_errors()
         self._ground.place(drop)
         self.drop, self.target = drop, drop.target
         self._obs[Obs.R_target] = self.target.R.ravel()
@@ -270,7 +311,26 @@ class TwinBodyEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         info = {"height": self.drop.height, "posture": self.drop.posture.copy(), "target": self.target.name}
-        return self._get_obs(), info
+        return self._sensed(self._get_obs()), info
+
+    def _set_model_errors(self) -> None:
+        """The nominal masses, inertias and centres of mass, then this episode's errors of them."""
+        if not self.perturbations.model_error:
+            return  # the nominal model, never changed
+        m, draw = self.model, self._draw
+        mass, inertia, ipos = self._nominal_model
+        m.body_mass[:], m.body_inertia[:], m.body_ipos[:] = mass, inertia, ipos
+        for k, body in enumerate((self._body_L, self._body_R)):
+            m.body_mass[body] *= draw.mass_scale[k]
+            m.body_inertia[body] *= draw.inertia_scale[k]
+            m.body_ipos[body] += draw.com_shift[k]
+        mujoco.mj_setConst(m, self.data)  # the subtree masses that the CoM is computed from
+
+    def _sensed(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The observation as the sensors report it (``obs`` itself without sensor perturbations);
+        the true one stays in :attr:`true_observation`."""
+        self.true_observation = obs
+        return sensed(obs, self.perturbations, self._draw, self.np_random) if self._noisy else obs
 
     # ------------------------------------------------------------------ step
     def step(self, action: Any) -> tuple[NDArray[np.float64], float, bool, bool, dict[str, Any]]:
@@ -289,6 +349,7 @@ class TwinBodyEnv(gym.Env):
         tau0, tau1 = min(max(a0, -1.0), 1.0) * tau_max, min(max(a1, -1.0), 1.0) * tau_max
         d.ctrl[0], d.ctrl[1] = tau0, tau1
         t0 = d.time
+        applied = d.act.copy()  # the lagging motors' torques at the start of the step (empty without lag)
         # No contact is possible while the CoM stays higher than the device's reach, and the CoM
         # height is exact in free fall: take those physics steps in one call, the rest one by one.
         safe = self._ground.contact_free_steps()
@@ -304,10 +365,14 @@ class TwinBodyEnv(gym.Env):
         mujoco.mj_subtreeVel(m, d)
 
         elapsed = d.time - t0
-        energy = (tau0 * tau0 + tau1 * tau1) * elapsed
-        self._energy_total += energy
         K = self.energy_weight
-        reward_energy = -(K[0] * tau0 * tau0 + K[1] * tau1 * tau1) * elapsed
+        if len(applied):  # the torque applied, which follows the command with a lag
+            per_motor = lagged_energy(applied, np.array([tau0, tau1]), self.perturbations.motor_time_constant, elapsed)
+            energy, reward_energy = float(per_motor.sum()), -float(K @ per_motor)
+        else:
+            energy = (tau0 * tau0 + tau1 * tau1) * elapsed
+            reward_energy = -(K[0] * tau0 * tau0 + K[1] * tau1 * tau1) * elapsed
+        self._energy_total += energy
         obs = self._get_obs()
         if not math.isfinite(obs.sum()):
             raise RuntimeError(
@@ -328,7 +393,7 @@ class TwinBodyEnv(gym.Env):
         truncated = not self._landed and d.time >= self.max_flight_time - 1e-9
         if self.render_mode == "human":
             self.render()
-        return obs, reward, self._landed, truncated, info
+        return self._sensed(obs), reward, self._landed, truncated, info
 
     # ------------------------------------------------------------------ observation and landing
     def _get_obs(self) -> NDArray[np.float64]:

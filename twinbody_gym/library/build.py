@@ -3,6 +3,8 @@
 Build or extend one (all cores, progress bar, resumable)::
 
     python -m twinbody_gym.library build --drops 3000 --out twinbody_gym/data/plans_TwinBody-v0.npz
+    python -m twinbody_gym.library build --env TwinBody-Goal-v0 --drops 2000 \
+        --out twinbody_gym/data/plans_TwinBody-Goal-v0.npz
     python -m twinbody_gym.library build --drops 3000 --out big.npz --backend ray --address auto
     python -m twinbody_gym.library info twinbody_gym/data/plans_TwinBody-v0.npz
 """
@@ -19,7 +21,7 @@ from typing import Any
 
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.library.format import LibraryError, PlanRecord, same
-from twinbody_gym.library.plans import DEFAULT_LIBRARY, SOLVED, PlanLibrary
+from twinbody_gym.library.plans import DEFAULT_LIBRARIES, DEFAULT_LIBRARY, SOLVED, PlanLibrary
 from twinbody_gym.ocp import LandingOCP
 from twinbody_gym.parallel import Backend, BackendError, ProcessBackend, add_backend_arguments, backend_from_args
 from twinbody_gym.seeds import LIBRARY_SEED_BASE
@@ -49,6 +51,14 @@ def solve_seeds(env_id: str, out: str, batch_start: int, jit: bool, seeds: list[
         drop = env.unwrapped.drop
         records.append(PlanRecord.from_solution(seed, drop, ocp.solve(drop)))
     return records
+
+
+def single_target(base: Any) -> str | None:
+    """The face target of every drop of the (unwrapped) env ``base``, or ``None`` where each drop has
+    its own goal (``TwinBody-Goal-v0``) or the target is an orientation (the Table I envs)."""
+    if getattr(base, "goal_distribution", None) is not None or not base.default_target.yaw_free:
+        return None
+    return base.default_target.face
 
 
 def journal_path(out: Path) -> Path:
@@ -104,12 +114,10 @@ def build(
 
     env = gym.make(env_id)
     base = env.unwrapped
-    if not base.default_target.yaw_free:
-        raise LibraryError(f"{env_id} has an orientation target; a plan library needs a face target")
     ocp = LandingOCP(base.params, control_period=base.dt)
-    header = PlanLibrary.header_for(ocp, env_id, base.default_target.face)
+    header = PlanLibrary.header_for(ocp, env_id, single_target(base))
     if out.exists():
-        library = PlanLibrary.load(out, base.params, base.dt, base.default_target.face)
+        library = PlanLibrary.load(out, base.params, base.dt, single_target(base))
         if not same(library.header["ocp"], header["ocp"]) or library.header["env_id"] != env_id:
             raise LibraryError(f"{out} was solved with other OCP settings or env: {library.header['ocp']}")
     else:
@@ -156,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     sub = parser.add_subparsers(dest="command", required=True)
     b = sub.add_parser("build", help="solve drops of an env into a library (resumes an interrupted build)")
-    b.add_argument("--out", type=Path, default=DEFAULT_LIBRARY)
+    b.add_argument("--out", type=Path, default=None, help="default: the shipped library of --env")
     b.add_argument("--drops", type=int, default=3000, help="library size to reach (default 3000)")
     b.add_argument("--env", default=ENV_ID)
     b.add_argument("--batch", type=int, default=200, help="drops per batch (later batches start from earlier ones)")
@@ -170,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "build":
             if args.drops < 1 or args.batch < 1:
                 parser.error(f"--drops and --batch must be >= 1, got {args.drops} and {args.batch}")
+            if args.out is None:
+                args.out = DEFAULT_LIBRARIES.get(args.env, DEFAULT_LIBRARY.with_name(f"plans_{args.env}.npz"))
             start = time.time()
             backend = backend_from_args(args, items=args.drops)
             library = build(args.out, args.drops, args.env, batch=args.batch, jit=args.jit,

@@ -1,17 +1,21 @@
-"""The plan library's file: a header, one record per solved drop, versions 1 and 2.
+"""The plan library's file: a header, one record per solved drop, versions 1 to 3.
 
 A library is an ``.npz`` file (numpy's zip of arrays, read without pickle):
 
 * ``header``: a JSON string: format name and version, package version, the
   :class:`~twinbody_gym.params.TwinBodyParams` and the OCP settings the drops were solved with, the
-  env id, target face and seed base (:func:`header_for`);
+  env id, the target face (``None`` for a library of many goals) and seed base (:func:`header_for`);
 * one array per field of :class:`PlanRecord`, one row per drop (:data:`ROWS`); the trajectories
   ``tau`` and ``x`` are zero-padded to the longest horizon (float32).
 
-Version 2 (0.7.0) stores a record's ``status`` and ``stage`` by name (strings). Version 1 (0.5.0
-to 0.6.0, the shipped library among them) stored them as indices into the tuples of that time,
+Version 3 (0.9.0) stores each drop's goal (:class:`~twinbody_gym.observation.Goal` vector, 13), so
+that one library holds the drops of ``TwinBody-Goal-v0``, each with its own goal; its header's
+``target`` is then ``None`` and its OCP settings' ``terminal`` is ``None`` (each goal's default,
+:meth:`~twinbody_gym.ocp.TerminalSet.for_target`). Version 2 (0.7.0) stores a record's ``status``
+and ``stage`` by name (strings); its drops all have the header's face target. Version 1 (0.5.0 to
+0.6.0, the shipped library among them) stored them as indices into the tuples of that time,
 :data:`V1_STATUSES` and :data:`V1_STAGES`, frozen here: reordering the solver's stages can no
-longer relabel a file. Both are read; version 2 is written.
+longer relabel a file. All three are read; version 3 is written.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ import numpy as np
 
 from twinbody_gym import __version__, posture
 from twinbody_gym.cases import Drop
+from twinbody_gym.goals import goal_vector
+from twinbody_gym.observation import Goal
 from twinbody_gym.ocp import LandingOCP, Solution
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.params import same_values as same
@@ -35,8 +41,8 @@ from twinbody_gym.seeds import LIBRARY_SEED_BASE
 from twinbody_gym.targets import face_target
 
 FORMAT = "twinbody_gym.plan_library"
-FORMAT_VERSION = 2
-READS_VERSIONS = (1, 2)
+FORMAT_VERSION = 3
+READS_VERSIONS = (1, 2, 3)
 #: Version 1's status and stage indices (the solver's tuples as of 0.6.0).
 V1_STATUSES = ("optimal", "feasible", "infeasible", "failed")
 V1_STAGES = ("warm_start", "library", "soft", "continuation", "loops", "relaxed")
@@ -71,6 +77,9 @@ class PlanRecord:
         energy, orientation_error_deg, max_final_rate, clearance, iterations, solve_time: the
             plan's figures (see :class:`~twinbody_gym.ocp.Solution`).
         stage: the cascade stage that made the plan (``""`` if none).
+        goal: the drop's goal, its :func:`~twinbody_gym.goals.goal_vector` (13).
+        hinge_error_deg: the plan's final hinge angle error to the goal (degrees; 0 where it leaves
+            the hinges free).
     """
 
     seed: int
@@ -89,6 +98,8 @@ class PlanRecord:
     iterations: int
     solve_time: float
     stage: str
+    goal: Array
+    hinge_error_deg: float
 
     @classmethod
     def from_solution(cls, seed: int, drop: Drop, sol: Solution) -> PlanRecord:
@@ -109,6 +120,8 @@ class PlanRecord:
             iterations=sol.iterations,
             solve_time=sol.solve_time,
             stage=sol.stage,
+            goal=goal_vector(drop.target),
+            hinge_error_deg=sol.hinge_error_deg,
         )
 
     def to_json(self) -> str:
@@ -122,11 +135,14 @@ class PlanRecord:
 
 #: The arrays of a library file, one per record field.
 ROWS = tuple(f.name for f in fields(PlanRecord))
+#: The arrays that version 3 added (earlier versions' drops have the header's face target, hinges free).
+V3_ROWS = ("goal", "hinge_error_deg")
 
 
 def empty_rows() -> dict[str, Array]:
     rows: dict[str, Array] = {name: np.zeros((0,)) for name in ROWS}
     rows.update(posture=np.zeros((0, 5)), gravity_L=np.zeros((0, 3)), tau=np.zeros((0, 0, 2)), x=np.zeros((0, 1, 11)))
+    rows.update(goal=np.zeros((0, Goal.size)))
     rows.update({k: rows[k].astype(int) for k in ("seed", "n", "iterations")})
     rows.update(status=np.zeros(0, _NAME_DTYPE), stage=np.zeros(0, _NAME_DTYPE))
     return rows
@@ -137,8 +153,9 @@ def names(values: list[str]) -> Array:
     return np.asarray(values, dtype=_NAME_DTYPE)
 
 
-def header_for(ocp: LandingOCP, env_id: str, target: str, seed_base: int = LIBRARY_SEED_BASE) -> dict[str, Any]:
-    """The header of a library solved by ``ocp`` on drops of ``env_id`` with a face target."""
+def header_for(ocp: LandingOCP, env_id: str, target: str | None, seed_base: int = LIBRARY_SEED_BASE) -> dict[str, Any]:
+    """The header of a library solved by ``ocp`` on drops of ``env_id``, all with the face target
+    ``target``, or (``None``) each with its own goal."""
     return {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
@@ -147,7 +164,7 @@ def header_for(ocp: LandingOCP, env_id: str, target: str, seed_base: int = LIBRA
         "target": target,
         "seed_base": seed_base,
         "params": ocp.params.to_dict(),
-        "ocp": ocp.settings(face_target(target)),
+        "ocp": ocp.settings(None if target is None else face_target(target)),
     }
 
 
@@ -173,13 +190,16 @@ def read(path: Path) -> tuple[dict[str, Any], dict[str, Array]]:
                     f"plan library {path} has format {header.get('format')!r} version {version!r}; "
                     f"this package reads {FORMAT!r} versions {', '.join(map(str, READS_VERSIONS))}"
                 )
-            rows = {name: data[name] for name in ROWS}
+            rows = {name: data[name] for name in ROWS if name not in V3_ROWS or version >= 3}
     except LibraryError:
         raise
     except (OSError, KeyError, ValueError, zipfile.BadZipFile, EOFError) as err:
         raise LibraryError(f"plan library {path} is unreadable (truncated or not a library): {err}") from None
     if version == 1:
         rows = _from_v1(rows)
+    if version < 3:  # every drop has the header's face target
+        rows["goal"] = np.tile(goal_vector(face_target(header["target"])), (len(rows["seed"]), 1))
+        rows["hinge_error_deg"] = np.zeros(len(rows["seed"]))
     return header, rows
 
 
@@ -223,6 +243,6 @@ def check_header(
         raise LibraryError(
             f"{where} was solved at a control period of {header['ocp']['control_period']!r} s, not {control_period!r} s"
         )
-    if target is not None and header["target"] != target:
+    if target is not None and header["target"] is not None and header["target"] != target:
         raise LibraryError(f"{where} was solved for target {header['target']!r}, not {target!r}")
 

@@ -1,20 +1,26 @@
 """A library of solved drops: the solver's cache of plans and its warm starts from neighbours.
 
-Why it works (``docs/paper-reading.md`` section 4): for a face target, gravity is vertical and the
-target is free about the vertical, so a drop released at rest is decided, up to a turn about the
-vertical, by three things: the direction of gravity in the L-body frame at release (a unit
-vector), the two hinge angles and the release height. Torques do not depend on the turn: rolled
-out from the new drop's own initial state they turn the trajectory with it. So the library keys
-each solved drop by that descriptor and a new drop takes the torques of its nearest neighbours.
+Why it works (``docs/paper-reading.md`` section 4): gravity is vertical and nothing in the fall
+depends on a turn about the vertical, so a drop released at rest with a goal is decided, up to such
+a turn, by the rotation the L-body must make and by the two hinge angles and the release height.
+For a **face goal** (free about the vertical) that rotation is set by the direction of gravity in
+the L-body frame at release (a unit vector) and the face; for an **orientation goal** by
+``R_0ᵀ R*``, the goal orientation seen from the L-body at release (the same for a drop and its
+goal turned together about the vertical). Torques do not depend on the turn either: rolled out from
+the new drop's own initial state they turn the trajectory with it. So the library keys each solved
+drop by its goal's fixed part (the face, or that the whole orientation is fixed; the hinge angles it
+fixes) and, among the drops with the same, by that descriptor: a new drop takes the torques of its
+nearest neighbours with its goal.
 
 Two more symmetries:
 
 * **Mirror.** The plates and the hinge ranges are symmetric under the reflection ``x_L → -x_L``
-  (diagonal inertia, ``θR2`` range symmetric about 0): it keeps ``θR1`` and the torque ``τx``,
-  changes the sign of ``θR2`` and ``τy``, and maps gravity ``(gx, gy, gz)`` to ``(-gx, gy, gz)``
-  in the L frame; the back, front and end faces map to themselves. A drop's mirror image is solved
-  by the mirrored torques (tested in both models, ``tests/test_library.py``), so each entry serves
-  two drops.
+  (:mod:`twinbody_gym.symmetry`: diagonal inertia, ``θR2`` range symmetric about 0): it keeps
+  ``θR1`` and the torque ``τx``, changes the sign of ``θR2`` and ``τy``, maps gravity
+  ``(gx, gy, gz)`` to ``(-gx, gy, gz)`` in the L frame and a goal to its mirror image (``side_left``
+  to ``side_right``, the other faces to themselves; ``R_0ᵀR* → M R_0ᵀR* M``). A drop's mirror image
+  is solved by the mirrored torques (tested in both models, ``tests/test_library.py``), so each
+  entry serves two drops.
 * **Time.** With zero angular momentum and no joint damping the hinge dynamics are those of a pure
   kinetic energy: following the same hinge path ``α`` times slower takes ``1/α²`` the torque and
   turns the L-body the same way (the turn depends on the path only). A neighbour's torques are
@@ -31,23 +37,108 @@ from typing import Any
 
 import numpy as np
 
+from twinbody_gym import posture
 from twinbody_gym.cases import Drop
+from twinbody_gym.goals import GOAL_KINDS, goal_vector
+from twinbody_gym.ids import ENV_ID, GOAL_ENV_ID
 from twinbody_gym.library import format as fmt
-from twinbody_gym.library.format import LibraryError, PlanRecord, gravity_in_L
+from twinbody_gym.library.format import LibraryError, PlanRecord
+from twinbody_gym.observation import Goal
 from twinbody_gym.ocp import STAGES, STATUSES, LandingOCP, Solution, TerminalSet
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.posture import Array
+from twinbody_gym.symmetry import mirror_goal, mirror_posture
 
-#: The library shipped with the package: drops of ``TwinBody-v0`` at its default parameters.
-DEFAULT_LIBRARY = Path(__file__).parent.parent / "data" / "plans_TwinBody-v0.npz"
+#: The libraries shipped with the package, by env id: drops of the env at its default parameters.
+DEFAULT_LIBRARIES = {
+    ENV_ID: Path(__file__).parent.parent / "data" / f"plans_{ENV_ID}.npz",
+    GOAL_ENV_ID: Path(__file__).parent.parent / "data" / f"plans_{GOAL_ENV_ID}.npz",
+}
+#: ``TwinBody-v0``'s library (the default wherever an env id is not given).
+DEFAULT_LIBRARY = DEFAULT_LIBRARIES[ENV_ID]
 #: The statuses of a plan that meets its terminal set: the drops warm starts and training come from.
 SOLVED = ("optimal", "feasible")
-#: Neighbour distance: radians of gravity direction and hinge angles, plus this many per metre of height.
+#: Neighbour distance: radians of rotation (gravity direction or ``R_0ᵀR*``) and of hinge angles,
+#: plus this many per metre of height.
 HEIGHT_WEIGHT = 1.0
+#: Neighbours farther than this are not handed to the solver as starts: each failed start costs a
+#: hard NLP (up to 100 IPOPT iterations). On the goal env's 200 bench drops (0.9.0,
+#: ``bench/expert_solve.py --env TwinBody-Goal-v0``) the library stage solved 5 of the 63 drops whose
+#: nearest solved neighbour was farther, 90 of the 137 nearer; on ``TwinBody-v0``'s report drops
+#: no neighbour is that far (the nearest at most 1.27).
+MAX_NEIGHBOUR_DISTANCE = 1.5
+#: Goals whose vectors differ by less than this are the same goal (the face, the hinge angles).
+GOAL_TOLERANCE = 1e-6
+#: Drops whose descriptors differ by less than this are the same drop (:meth:`PlanLibrary.stored`).
+SAME_DROP = 1e-9
 
 
-def _mirror_applies(face_normal: Array) -> bool:
-    return abs(float(face_normal[0])) < 1e-12  # faces that the reflection x_L -> -x_L maps to themselves
+@dataclass(frozen=True)
+class Descriptors:
+    """What decides drops with goals, up to a turn about the vertical (see the module docstring),
+    for ``n`` drops at once: the goal's fixed part (the key), then the descriptor.
+
+    Attributes:
+        yaw_free: (n,) the goal is a face goal.
+        down: (n, 3) the L-frame direction that a face goal puts down (its face's outward normal).
+        hinges_fixed: (n,) the goal fixes the hinge angles; ``goal_theta_R`` (n, 2) to these.
+        gravity_L: (n, 3) gravity in the L frame at release.
+        R_rel: (n, 3, 3) ``R_0ᵀ R*``, the goal orientation seen from the L-body at release.
+        theta_R: (n, 2) the hinge angles at release; ``height``: (n,) the release height.
+        R_0: (n, 3, 3) the L-body orientation at release (which the descriptor leaves out: the turn
+            about the vertical).
+    """
+
+    yaw_free: Array
+    down: Array
+    hinges_fixed: Array
+    goal_theta_R: Array
+    gravity_L: Array
+    R_rel: Array
+    theta_R: Array
+    height: Array
+    R_0: Array
+
+    @classmethod
+    def of(cls, postures: Array, heights: Array, goals: Array) -> Descriptors:
+        postures, goals = np.atleast_2d(postures), np.atleast_2d(goals)
+        R0 = np.array([posture.euler123_to_matrix(q[:3]) for q in postures]).reshape(-1, 3, 3)
+        R_goal = goals[:, Goal.R].reshape(-1, 3, 3)
+        down = np.array([0.0, 0.0, -1.0])
+        return cls(
+            yaw_free=goals[:, Goal.yaw_free] > 0.5,
+            down=np.einsum("nij,i->nj", R_goal, down),  # R*ᵀ (0, 0, -1)
+            hinges_fixed=goals[:, Goal.hinges_fixed] > 0.5,
+            goal_theta_R=goals[:, Goal.theta_R],
+            gravity_L=np.einsum("nij,i->nj", R0, down),
+            R_rel=np.einsum("nji,njk->nik", R0, R_goal),
+            theta_R=postures[:, 3:5],
+            height=np.atleast_1d(np.asarray(heights, dtype=float)),
+            R_0=R0,
+        )
+
+    def same_goal(self, q: Descriptors) -> Array:
+        """(n,) which of these drops have the goal of the one drop ``q`` (up to a turn about the vertical)."""
+        same = (self.yaw_free == q.yaw_free[0]) & (self.hinges_fixed == q.hinges_fixed[0])
+        if q.hinges_fixed[0]:
+            same &= np.all(np.abs(self.goal_theta_R - q.goal_theta_R[0]) < GOAL_TOLERANCE, axis=1)
+        if q.yaw_free[0]:
+            same &= np.all(np.abs(self.down - q.down[0]) < GOAL_TOLERANCE, axis=1)
+        return same
+
+    def rotation_distance(self, q: Descriptors) -> Array:
+        """(n,) angle (rad) between the rotations these drops and ``q`` ask of the L-body: between the
+        gravity directions for a face goal, the geodesic angle between the ``R_0ᵀR*`` otherwise."""
+        if q.yaw_free[0]:
+            g = q.gravity_L[0]
+            return np.arctan2(np.linalg.norm(np.cross(self.gravity_L, g), axis=1), self.gravity_L @ g)
+        chord = np.linalg.norm(self.R_rel - q.R_rel[0], axis=(1, 2))  # = 2√2 sin(angle/2), exact near 0
+        return 2.0 * np.arcsin(np.clip(chord / (2.0 * math.sqrt(2.0)), 0.0, 1.0))
+
+    def distance(self, q: Descriptors) -> Array:
+        """(n,) the neighbour distance to ``q``: rotation + hinge angles (rad) + height (per :data:`HEIGHT_WEIGHT`)."""
+        hinge = np.abs(self.theta_R - q.theta_R[0]).sum(axis=1)
+        return self.rotation_distance(q) + hinge + HEIGHT_WEIGHT * np.abs(self.height - q.height[0])
 
 
 @dataclass
@@ -79,11 +170,16 @@ class PlanLibrary:
     def _set_rows(self, rows: dict[str, Array]) -> None:
         self.rows = rows
         self._usable = np.flatnonzero(np.isin(rows["status"], SOLVED))  # the entries warm starts come from
+        u = self._usable
+        self._descriptors = Descriptors.of(rows["posture"][u], rows["height"][u], rows["goal"][u])
 
     # ------------------------------------------------------------------ files
     @staticmethod
-    def header_for(ocp: LandingOCP, env_id: str, target: str, seed_base: int = fmt.LIBRARY_SEED_BASE) -> dict[str, Any]:
-        """The header of a library solved by ``ocp`` on drops of ``env_id`` with a face target."""
+    def header_for(
+        ocp: LandingOCP, env_id: str, target: str | None, seed_base: int = fmt.LIBRARY_SEED_BASE
+    ) -> dict[str, Any]:
+        """The header of a library solved by ``ocp`` on drops of ``env_id``, all with the face target
+        ``target``, or (``None``) each with its own goal."""
         return fmt.header_for(ocp, env_id, target, seed_base)
 
     @classmethod
@@ -98,8 +194,9 @@ class PlanLibrary:
         control_period: float | None = None,
         target: str | None = None,
     ) -> PlanLibrary:
-        """Read a library (format version 1 or 2); with ``params``, ``control_period`` or ``target``
-        given, refuse one solved for others (:class:`LibraryError` naming the file and the mismatch)."""
+        """Read a library (format version 1 to 3); with ``params``, ``control_period`` or ``target``
+        given, refuse one solved for others (:class:`LibraryError` naming the file and the mismatch;
+        a library of many goals serves any ``target`` face among them)."""
         path = Path(path)
         header, rows = fmt.read(path)
         library = cls(header, rows, path)
@@ -110,22 +207,23 @@ class PlanLibrary:
     @classmethod
     def for_env(cls, path: str | Path, env: Any) -> PlanLibrary:
         """The library at ``path`` for a made env: refused unless it was solved for the env's id,
-        parameters, control period and (face) target."""
+        parameters, control period and (a single-target library) the env's face target."""
         base = env.unwrapped
         env_id = env.spec.id if env.spec is not None else "this env"
-        if not base.default_target.yaw_free:
-            raise LibraryError(f"{env_id} has an orientation target, which no plan library serves")
         library = cls.load(path, base.params, base.dt, base.default_target.face)
         if library.header["env_id"] != env_id:
             raise LibraryError(f"{path} holds drops of {library.header['env_id']}, not of {env_id}")
         return library
 
     @classmethod
-    def default(cls, params: TwinBodyParams, control_period: float, target: str) -> PlanLibrary | None:
-        """The shipped library if it fits ``params``, ``control_period`` and ``target``, else None
-        (with a warning that says why)."""
+    def default(
+        cls, params: TwinBodyParams, control_period: float, target: str | None, env_id: str = ENV_ID
+    ) -> PlanLibrary | None:
+        """The library shipped for ``env_id`` (:data:`DEFAULT_LIBRARIES`; ``TwinBody-v0``'s for any
+        other id) if it fits ``params``, ``control_period`` and ``target``, else None (with a warning
+        that says why)."""
         try:
-            return cls.load(DEFAULT_LIBRARY, params, control_period, target)
+            return cls.load(DEFAULT_LIBRARIES.get(env_id, DEFAULT_LIBRARY), params, control_period, target)
         except LibraryError as err:
             warnings.warn(f"the expert plans without its default library: {err}", stacklevel=3)
             return None
@@ -150,7 +248,7 @@ class PlanLibrary:
             self._set_rows({name: value[good] for name, value in r.items()})
 
     def save(self, path: str | Path) -> None:
-        """Write (format version 2) atomically; never over a larger library."""
+        """Write (format version 3) atomically; never over a larger library."""
         fmt.write(Path(path), self.header, self.rows)
 
     def __len__(self) -> int:
@@ -196,47 +294,67 @@ class PlanLibrary:
 
     # ------------------------------------------------------------------ warm starts
     def applies_to(self, drop: Drop) -> bool:
-        target = drop.target  # a library holds face targets that leave the hinges free
-        return drop.at_rest and target.yaw_free and not target.fixes_hinges and target.face == self.header["target"]
+        """Whether the library can serve ``drop``: released at rest (zero angular momentum, what its
+        descriptors assume) and with a goal that some solved entry, or its mirror image, has."""
+        return bool(drop.at_rest and len(self._usable) and any(self._queries(drop, self._descriptors)))
+
+    def _queries(self, drop: Drop, rows: Descriptors) -> list[tuple[bool, Descriptors, Array]]:
+        """The drop and its mirror image as queries: ``(mirrored, descriptors, rows with its goal)``,
+        those with any such row."""
+        goal = goal_vector(drop.target)
+        out = []
+        for mirrored in (False, True):
+            q = (mirror_posture(drop.posture), mirror_goal(goal)) if mirrored else (drop.posture, goal)
+            d = Descriptors.of(q[0], drop.height, q[1])
+            same = rows.same_goal(d)
+            if same.any():
+                out.append((mirrored, d, same))
+        return out
 
     def neighbours(self, drop: Drop, k: int | None = None) -> list[Neighbour]:
-        """The ``k`` solved entries nearest to ``drop`` (and to its mirror image, where it applies)."""
-        if not self.applies_to(drop) or len(self._usable) == 0:
+        """The ``k`` solved entries with the drop's goal nearest to it (and those with its mirror
+        image's goal nearest to its mirror image)."""
+        if not drop.at_rest or len(self._usable) == 0:
             return []
-        r, idx = self.rows, self._usable
-        g, theta_R, h = gravity_in_L(drop.posture[:3]), drop.posture[3:5], drop.height
-        queries = [(False, g, theta_R)]
-        if _mirror_applies(drop.target.face_normal):
-            queries.append((True, g * [-1, 1, 1], theta_R * [1, -1]))
+        rows = self._descriptors
         best: dict[int, Neighbour] = {}
-        for mirrored, gq, tq in queries:
-            G = r["gravity_L"][idx]
-            angle = np.arctan2(np.linalg.norm(np.cross(G, gq), axis=1), G @ gq)  # accurate near 0, unlike arccos
-            d = angle + np.abs(r["posture"][idx, 3:5] - tq).sum(axis=1) + HEIGHT_WEIGHT * np.abs(r["height"][idx] - h)
-            for j in np.argsort(d)[: k or self.k]:
-                i = int(idx[j])
+        for mirrored, q, same in self._queries(drop, rows):
+            candidates = np.flatnonzero(same)
+            d = rows.distance(q)[candidates]
+            for j in np.argsort(d, kind="stable")[: k or self.k]:
+                i = int(self._usable[candidates[j]])
                 if i not in best or d[j] < best[i].distance:
                     best[i] = Neighbour(i, mirrored, float(d[j]))
         return sorted(best.values(), key=lambda nb: nb.distance)[: k or self.k]
 
+    def _same_settings(self, settings: dict[str, Any], drop: Drop) -> bool:
+        """Whether the library's drops were solved with these OCP ``settings`` for ``drop``'s goal
+        (a library of many goals records ``terminal: None``: each goal's default set)."""
+        mine = dict(self.header["ocp"])
+        if mine.get("terminal") is None:
+            mine["terminal"] = TerminalSet.for_target(drop.target).to_dict()
+        return fmt.same(mine, settings)
+
     def stored(self, drop: Drop, settings: dict[str, Any], dts: Array, terminal: TerminalSet) -> Solution | None:
-        """The library's own solved plan of ``drop`` if it holds that very drop, solved with these OCP
-        ``settings`` on the intervals ``dts``; else None. A library is then a cache of solutions:
-        the expert flies a library drop without solving it again."""
-        if not self.applies_to(drop) or len(self._usable) == 0:
+        """The library's own solved plan of ``drop`` if it holds that very drop and goal, solved with
+        these OCP ``settings`` on the intervals ``dts``; else None. A library is then a cache of
+        solutions: the expert flies a library drop without solving it again. (The very drop: its
+        plan's states are in the world frame, so a drop turned about the vertical is not served.)"""
+        if not drop.at_rest or len(self._usable) == 0 or not self._same_settings(settings, drop):
             return None
-        if not fmt.same(self.header["ocp"], settings):
-            return None
-        r, idx = self.rows, self._usable
+        rows, r = self._descriptors, self.rows
+        q = Descriptors.of(drop.posture, drop.height, goal_vector(drop.target))
         same = (
-            np.all(np.abs(r["gravity_L"][idx] - gravity_in_L(drop.posture[:3])) < 1e-9, axis=1)
-            & np.all(np.abs(r["posture"][idx, 3:5] - drop.posture[3:5]) < 1e-9, axis=1)
-            & (np.abs(r["height"][idx] - drop.height) < 1e-9)
-            & (r["n"][idx] == len(dts))
+            rows.same_goal(q)
+            & (np.linalg.norm(rows.R_0 - q.R_0[0], axis=(1, 2)) < SAME_DROP)
+            & (rows.rotation_distance(q) < SAME_DROP)
+            & np.all(np.abs(rows.theta_R - q.theta_R[0]) < SAME_DROP, axis=1)
+            & (np.abs(rows.height - q.height[0]) < SAME_DROP)
+            & (r["n"][self._usable] == len(dts))
         )
         if not same.any():
             return None
-        i = int(idx[np.argmax(same)])
+        i = int(self._usable[np.argmax(same)])
         n = len(dts)
         stage = str(r["stage"][i])
         return Solution(
@@ -247,6 +365,7 @@ class PlanLibrary:
             orientation_error_deg=float(r["orientation_error_deg"][i]),
             max_final_rate=float(r["max_final_rate"][i]),
             clearance=float(r["clearance"][i]),
+            hinge_error_deg=float(r["hinge_error_deg"][i]),
             energy=float(r["energy"][i]),
             cost=math.nan,
             message=f"stored in the plan library (seed {int(r['seed'][i])})",
@@ -272,17 +391,21 @@ class PlanLibrary:
         return out
 
     def guesses(self, drop: Drop, dts: Array) -> list[Array]:
-        """Torque sequences for ``drop`` on the intervals ``dts``: its nearest solved neighbours'."""
-        return [self.torques(nb, dts) for nb in self.neighbours(drop)]
+        """Torque sequences for ``drop`` on the intervals ``dts``: its nearest solved neighbours', those
+        within :data:`MAX_NEIGHBOUR_DISTANCE`."""
+        return [self.torques(nb, dts) for nb in self.neighbours(drop) if nb.distance <= MAX_NEIGHBOUR_DISTANCE]
 
     def summary(self) -> dict[str, Any]:
-        """Counts by status and stage, solve times, the header."""
+        """Counts by status, goal kind and stage, solve times, the header."""
         r = self.rows
         solved = np.isin(r["status"], SOLVED)
         times = r["solve_time"]
+        face, hinges = r["goal"][:, Goal.yaw_free] > 0.5, r["goal"][:, Goal.hinges_fixed] > 0.5
+        kinds = np.where(face, "face", "orientation").astype(object) + np.where(hinges, "_hinge", "")
         return {
             "drops": len(self),
             "status": {s: int(np.sum(r["status"] == s)) for s in STATUSES},
+            "solved_by_goal_kind": {k: f"{int(np.sum(solved & (kinds == k)))}/{int(np.sum(kinds == k))}" for k in GOAL_KINDS},
             "solved_by_stage": {s: int(np.sum((r["stage"] == s) & solved)) for s in STAGES},
             "solve_time_median_s": float(np.median(times)) if len(times) else math.nan,
             "solve_time_p95_s": float(np.percentile(times, 95)) if len(times) else math.nan,

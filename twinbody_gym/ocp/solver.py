@@ -99,12 +99,18 @@ class LandingOCP:
         self.transcription = Transcription(self.params, self.weights, max_iter, jit)
         self.dynamics = self.transcription.dynamics
 
-    def settings(self, target: Target) -> dict[str, object]:
-        """The settings that decide the solution of a drop to ``target`` (recorded in a plan library)."""
+    def settings(self, target: Target | None) -> dict[str, object]:
+        """The settings that decide the solution of a drop to ``target`` (recorded in a plan library).
+        With ``target=None``, those of drops with any goal: ``"terminal"`` is then ``None`` where
+        each goal has its default terminal set (:meth:`TerminalSet.for_target`)."""
+        if self.terminal is not None:
+            terminal: dict[str, object] | None = self.terminal.to_dict()
+        else:
+            terminal = None if target is None else TerminalSet.for_target(target).to_dict()
         return {
             "dt": self.dt,
             "control_period": self.control_period,
-            "terminal": (self.terminal or TerminalSet.for_target(target)).to_dict(),
+            "terminal": terminal,
             "weights": dataclasses.asdict(self.weights),
             "soft_weight": self.soft_weight,
         }
