@@ -229,3 +229,16 @@ def test_the_goal_dagger_flies_the_table_i_envs_through_the_observation_layout(t
     v0 = for_observation(DAggerPolicy.load(dagger.PRETRAINED_DAGGER), POLICIES["dagger"], make_flat(GOAL_ENV_ID))
     goal_obs, _ = make_flat(GOAL_ENV_ID).reset(seed=1)
     np.testing.assert_array_equal(v0.predict(goal_obs)[0], v0.policy.predict(goal_obs[: Obs.size])[0])
+
+
+def test_the_shipped_goal_dagger_is_the_best_validated_seed_of_the_goal_spread() -> None:
+    policy = DAggerPolicy.load(PRETRAINED_GOAL_DAGGER)
+    assert policy.obs_size == Obs.flat_goal_size
+    config = DAggerConfig(**policy.meta["dagger"]["config"])
+    assert config.same_run(DAggerConfig(env_id=GOAL_ENV_ID, seed=config.seed))  # the default recipe on goals
+    spread = json.loads((Path(__file__).parent.parent / "bench" / "results" / "goal_dagger_seeds.json").read_text())
+    assert spread["env"] == GOAL_ENV_ID
+    best = max(spread["runs"], key=lambda r: max(r["validation_success"]))
+    assert config.seed == best["seed"] and policy.meta["dagger"]["validation_success"] == max(best["validation_success"])
+    obs, _ = make_flat(GOAL_ENV_ID).reset(seed=0)
+    assert make_flat(GOAL_ENV_ID).action_space.contains(policy.predict(obs)[0].astype(np.float32))
