@@ -14,8 +14,9 @@ import sys, zipfile
 names = zipfile.ZipFile(sys.argv[1]).namelist()
 tops = sorted({n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")})
 assert tops == ["twinbody_gym"], f"the wheel installs {tops}, not twinbody_gym alone"
-assert "twinbody_gym/data/plans_TwinBody-v0.npz" in names, "the default plan library is not in the wheel"
-print(f"wheel: {sys.argv[1].rsplit('/', 1)[-1]}, top-level packages {tops}, plan library included")
+for env_id in ("TwinBody-v0", "TwinBody-Goal-v0"):
+    assert f"twinbody_gym/data/plans_{env_id}.npz" in names, f"the plan library of {env_id} is not in the wheel"
+print(f"wheel: {sys.argv[1].rsplit('/', 1)[-1]}, top-level packages {tops}, both plan libraries included")
 EOF_PY
 "$PY" -m venv "$tmp/venv"
 "$tmp/venv/bin/python" -m pip install --quiet "$wheel" 2>&1 | grep -v "^WARNING: Location" || true
@@ -42,4 +43,8 @@ warnings.simplefilter("error")  # the default library must fit TwinBody-v0: no "
 expert = ExpertPolicy.for_env(gym.make("TwinBody-v0"))
 assert expert.ocp.library is not None and len(expert.ocp.library) > 0
 print(f"installed wheel: the expert of TwinBody-v0 uses the shipped library ({len(expert.ocp.library)} drops)")
+expert = ExpertPolicy.for_env(gym.make("TwinBody-Goal-v0"))
+assert expert.ocp.library is not None and expert.ocp.library.header["env_id"] == "TwinBody-Goal-v0"
+print(f"installed wheel: the expert of TwinBody-Goal-v0 uses the goal library ({len(expert.ocp.library)} drops)")
+gym.make("TwinBody-Robust-v0").reset(seed=0)
 EOF_PY
