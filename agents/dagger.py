@@ -64,7 +64,7 @@ from agents.evaluation import run_policy
 from agents.shipped import PRETRAINED_DAGGER  # noqa: F401  (re-exported)
 from twinbody_gym.expert import process_expert
 from twinbody_gym.ids import ENV_ID, GOAL_ENV_ID
-from twinbody_gym.library import DEFAULT_LIBRARIES, DEFAULT_LIBRARY, LibraryError, PlanLibrary
+from twinbody_gym.library import LibraryError, PlanLibrary, shipped_library
 from twinbody_gym.observation import Obs
 from twinbody_gym.parallel import map_chunks
 from twinbody_gym.rollout import episode
@@ -196,7 +196,7 @@ class DAggerConfig:
 
     def library_path(self) -> Path:
         """The library file: ``"default"`` is the one shipped for the env."""
-        return DEFAULT_LIBRARIES.get(self.env_id, DEFAULT_LIBRARY) if self.library == "default" else Path(self.library)
+        return shipped_library(self.env_id) if self.library == "default" else Path(self.library)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

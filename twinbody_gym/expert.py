@@ -28,8 +28,8 @@ from twinbody_gym import posture
 from twinbody_gym.cases import REST_TOLERANCE, Drop
 from twinbody_gym.dynamics import TwinBodyDynamics
 from twinbody_gym.goals import target_from_vector
-from twinbody_gym.ids import CASE_ENV_IDS, ENV_ID
-from twinbody_gym.library import PlanLibrary
+from twinbody_gym.ids import ENV_ID
+from twinbody_gym.library import DEFAULT_LIBRARIES, PlanLibrary
 from twinbody_gym.observation import Obs
 from twinbody_gym.ocp import LandingOCP, Solution, TerminalSet, Weights
 from twinbody_gym.params import TwinBodyParams
@@ -118,8 +118,8 @@ class ExpertPolicy:
         base = env.unwrapped
         target = base.default_target.face if base.default_target.yaw_free else None
         env_id = env.spec.id if env.spec is not None else ENV_ID
-        if target is None and env_id in CASE_ENV_IDS.values() and kwargs.get("library", "default") == "default":
-            kwargs["library"] = None  # no shipped library holds the Table I envs' orientation targets
+        if target is None and env_id not in DEFAULT_LIBRARIES and kwargs.get("library", "default") == "default":
+            kwargs["library"] = None  # the fallback, TwinBody-v0's library, holds no orientation target
         return cls(base.params, base.dt, target=target, env_id=env_id, **kwargs)
 
     # ------------------------------------------------------------------ the SB3-style interface

@@ -56,6 +56,11 @@ DEFAULT_LIBRARIES = {
 }
 #: ``TwinBody-v0``'s library (the default wherever an env id is not given).
 DEFAULT_LIBRARY = DEFAULT_LIBRARIES[ENV_ID]
+
+
+def shipped_library(env_id: str) -> Path:
+    """The library file shipped for ``env_id``: its own (:data:`DEFAULT_LIBRARIES`), else ``TwinBody-v0``'s."""
+    return DEFAULT_LIBRARIES.get(env_id, DEFAULT_LIBRARY)
 #: The statuses of a plan that meets its terminal set: the drops warm starts and training come from.
 SOLVED = ("optimal", "feasible")
 #: Neighbour distance: radians of rotation (gravity direction or ``R_0ᵀR*``) and of hinge angles,
@@ -219,11 +224,10 @@ class PlanLibrary:
     def default(
         cls, params: TwinBodyParams, control_period: float, target: str | None, env_id: str = ENV_ID
     ) -> PlanLibrary | None:
-        """The library shipped for ``env_id`` (:data:`DEFAULT_LIBRARIES`; ``TwinBody-v0``'s for any
-        other id) if it fits ``params``, ``control_period`` and ``target``, else None (with a warning
-        that says why)."""
+        """The library shipped for ``env_id`` (:func:`shipped_library`) if it fits ``params``,
+        ``control_period`` and ``target``, else None (with a warning that says why)."""
         try:
-            return cls.load(DEFAULT_LIBRARIES.get(env_id, DEFAULT_LIBRARY), params, control_period, target)
+            return cls.load(shipped_library(env_id), params, control_period, target)
         except LibraryError as err:
             warnings.warn(f"the expert plans without its default library: {err}", stacklevel=3)
             return None
