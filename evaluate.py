@@ -1,10 +1,11 @@
 """The landing report: every chosen policy on the same drops, side by side.
 
-    python evaluate.py                                   # shipped SAC, DAgger, expert, BC, zero, random; 200 drops
+    python evaluate.py                                   # every policy of agents.registry.POLICIES; 200 drops
     python evaluate.py --model runs/X/model.zip --policies sac,zero --episodes 50 --json report.json
     python evaluate.py --plots docs/report                # PNG figures too
     python evaluate.py --policies expert --workers 8      # the drops spread over 8 processes (or --backend ray)
     python evaluate.py --env TwinBody-Goal-v0 --no-cases  # a desired posture per drop: the table by goal kind too
+    python evaluate.py --env TwinBody-Robust-v0 --policies expert,expert_replan,sac,sac_robust --no-cases
 
 Drop ``i`` is ``env.reset(seed=SEED + i)``. Per policy: landing success rate with its 95% Wilson
 interval, mean torque energy (N²·m²·s), energy relative to the expert on the drops both land,

@@ -46,5 +46,10 @@ print(f"installed wheel: the expert of TwinBody-v0 uses the shipped library ({le
 expert = ExpertPolicy.for_env(gym.make("TwinBody-Goal-v0"))
 assert expert.ocp.library is not None and expert.ocp.library.header["env_id"] == "TwinBody-Goal-v0"
 print(f"installed wheel: the expert of TwinBody-Goal-v0 uses the goal library ({len(expert.ocp.library)} drops)")
-gym.make("TwinBody-Robust-v0").reset(seed=0)
+from twinbody_gym.replanning import ReplanningExpert
+
+robust = gym.make("TwinBody-Robust-v0")
+expert = ReplanningExpert.for_env(robust)  # the shipped library serves the robust env's drops too
+assert expert.ocp.library is not None and expert.motor_time_constant == robust.unwrapped.perturbations.motor_time_constant
+print("installed wheel: the re-planning expert of TwinBody-Robust-v0 is built with the shipped library")
 EOF_PY

@@ -8,11 +8,14 @@ the replay buffer, with the training reward. They come from a plan library
 ``demo_drops``, each from its stored plan (no solve: about 35 ms a drop on one core). With
 ``demo_solve`` it solves ``demo_drops`` new drops instead (seeds ``demo_seed + i``, disjoint from
 training and evaluation drops; seconds each). The transitions are saved in the run folder
-(``demos.npz``) so that a resumed run does not collect them again.
+(``demos.npz``) so that a resumed run does not collect them again. A run on an env that perturbs
+the library's drops (``TwinBody-Robust-v0``) takes them as solved, flown in ``TwinBody-v0``
+(:func:`demo_env_id`): transitions of the nominal drop, a prior the perturbed training corrects.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import json
@@ -24,6 +27,7 @@ import numpy as np
 
 from agents.sac import SACConfig, make_training_env
 from twinbody_gym.expert import process_expert
+from twinbody_gym.ids import SAME_DROPS_AS
 from twinbody_gym.library import DEFAULT_LIBRARY, PlanLibrary
 from twinbody_gym.ocp import JIT_MIN_SOLVES
 from twinbody_gym.parallel import map_chunks
@@ -44,8 +48,20 @@ def library_seeds(config: SACConfig) -> list[int]:
     return library.solved_seeds(among_first=config.demo_drops)
 
 
+def demo_env_id(config: SACConfig) -> str:
+    """The env the demonstrations are flown in: the training env, but for a library's drops flown in
+    an env that perturbs them (:data:`~twinbody_gym.ids.SAME_DROPS_AS`), the env they were solved in.
+    A library plan flies as stored only on its own drop; ``TwinBody-Robust-v0``'s spinning, noisily
+    sensed drops would each need a new solve (the expert at 7.6 s a drop on 2 cores: hours)."""
+    if config.demo_solve:
+        return config.env_id
+    return SAME_DROPS_AS.get(config.env_id, config.env_id)
+
+
 def _expert_episodes(config: SACConfig, jit: bool, library: str, seeds: list[int]) -> list[dict[str, list]]:
-    """The expert on the given drops of the training env; one dict of per-step lists per drop."""
+    """The expert on the given drops of the demonstration env (:func:`demo_env_id`); one dict of
+    per-step lists per drop."""
+    config = dataclasses.replace(config, env_id=demo_env_id(config))
     env = make_training_env(config, residual=False)  # the expert's own actions, whatever the learner's
     expert = process_expert(env, jit, library)
     episodes = []

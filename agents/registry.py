@@ -16,7 +16,13 @@ import gymnasium as gym
 import numpy as np
 
 from agents.baselines import RandomPolicy, ZeroTorquePolicy
-from agents.shipped import PRETRAINED_BC, PRETRAINED_DAGGER, PRETRAINED_GOAL_DAGGER, PRETRAINED_MODEL
+from agents.shipped import (
+    PRETRAINED_BC,
+    PRETRAINED_DAGGER,
+    PRETRAINED_GOAL_DAGGER,
+    PRETRAINED_MODEL,
+    PRETRAINED_ROBUST_SAC,
+)
 from twinbody_gym.ids import CASE_ENV_IDS, GOAL_ENV_ID
 from twinbody_gym.observation import Obs
 
@@ -100,16 +106,20 @@ def _imitation(kind: str) -> Callable[[gym.Env | None, Path | None, int], Any]:
     return load
 
 
-def make_expert(env: gym.Env | None, path: Path | None = None, drops: int = 1) -> Any:
+def make_expert(env: gym.Env | None, path: Path | None = None, drops: int = 1, replanning: bool = False) -> Any:
     """The optimal-control expert for ``env`` (Table III's weights for a Table I case), compiled to C
-    when it will plan enough drops to pay for it, and compiled before the clock runs."""
+    when it will plan enough drops to pay for it, and compiled before the clock runs; with
+    ``replanning``, the expert that re-plans in flight (:mod:`twinbody_gym.replanning`)."""
     from twinbody_gym.expert import ExpertPolicy
     from twinbody_gym.ocp import JIT_MIN_SOLVES, Weights
+    from twinbody_gym.replanning import ReplanningExpert
 
     base = env.unwrapped
     weights = Weights.for_case(base.case) if base.case else None
-    expert = ExpertPolicy.for_env(env, weights=weights, jit=drops >= JIT_MIN_SOLVES)
-    expert.ocp.compile()  # the decision times are those of solves, not of the compiler
+    cls = ReplanningExpert if replanning else ExpertPolicy
+    # The re-plans' time budgets are met only by compiled dynamics: the replanner always is.
+    expert = cls.for_env(env, weights=weights, jit=replanning or drops >= JIT_MIN_SOLVES)
+    expert.compile()  # the decision times are those of solves, not of the compiler
     return expert
 
 
@@ -151,10 +161,18 @@ POLICIES: dict[str, PolicyEntry] = {
     for e in (
         PolicyEntry("sac", load_sac, PRETRAINED_MODEL, "--model", obs_size=Obs.size),
         PolicyEntry(
+            "sac_robust",
+            lambda env, path, drops=1: load_sac(env, path or PRETRAINED_ROBUST_SAC, drops),
+            PRETRAINED_ROBUST_SAC,
+            "--sac-robust-model",
+            obs_size=Obs.size,
+        ),
+        PolicyEntry(
             "dagger", _imitation("dagger"), PRETRAINED_DAGGER, "--dagger-model", obs_size=Obs.size,
             shipped_by_env={env_id: PRETRAINED_GOAL_DAGGER for env_id in (GOAL_ENV_ID, *CASE_ENV_IDS.values())},
         ),
         PolicyEntry("expert", make_expert, per_env=True),
+        PolicyEntry("expert_replan", lambda env, path, drops=1: make_expert(env, path, drops, True), per_env=True),
         PolicyEntry("bc", _imitation("bc"), PRETRAINED_BC, "--bc-model", obs_size=Obs.size),
         PolicyEntry("zero", lambda env, path, drops=1: ZeroTorquePolicy()),
         # A fresh generator per env: each env's draws are reproducible on their own.

@@ -12,3 +12,6 @@ PRETRAINED_DAGGER = PRETRAINED / "dagger_TwinBody-v0.pt"
 #: DAgger on the goal env's plan library (``python -m agents.dagger --env TwinBody-Goal-v0``): the
 #: learned policy of ``TwinBody-Goal-v0`` and of the Table I envs, whose targets are among its goals.
 PRETRAINED_GOAL_DAGGER = PRETRAINED / "dagger_TwinBody-Goal-v0.pt"
+#: SAC trained on ``TwinBody-Robust-v0`` (``python train.py --env TwinBody-Robust-v0``, the default
+#: configuration otherwise), beside the nominal one in the robustness table.
+PRETRAINED_ROBUST_SAC = PRETRAINED / "sac_TwinBody-Robust-v0.zip"

@@ -11,6 +11,7 @@ from helpers import body_momenta, com_position
 
 from twinbody_gym import posture
 from twinbody_gym.ids import ENV_ID, GOAL_ENV_ID, ROBUST_ENV_ID
+from twinbody_gym.library import DEFAULT_LIBRARY, LibraryError, PlanLibrary
 from twinbody_gym.observation import Goal, Obs
 from twinbody_gym.perturbations import ROBUST, Perturbations, lagged_energy
 
@@ -184,3 +185,25 @@ def test_bad_perturbations_are_refused_naming_the_argument(kwargs: dict, message
         gym.make(ENV_ID, **kwargs)
     with pytest.raises(ValueError, match=message):
         Perturbations(**kwargs)
+
+
+def test_a_robust_run_takes_its_demonstrations_from_the_library_drops_as_solved() -> None:
+    """The shipped library holds TwinBody-v0's drops, which TwinBody-Robust-v0's seeds perturb: a
+    SAC run on the robust env reads it (no 'holds drops of' refusal) and flies its plans nominally."""
+    from agents.demonstrations import demo_env_id, library_seeds
+    from agents.sac import SACConfig
+
+    config = SACConfig(env_id="TwinBody-Robust-v0", demo_drops=50)
+    assert demo_env_id(config) == "TwinBody-v0" and len(library_seeds(config)) > 20
+    assert demo_env_id(SACConfig(env_id="TwinBody-Robust-v0", demo_solve=True)) == "TwinBody-Robust-v0"
+    with pytest.raises(LibraryError, match="holds drops of TwinBody-v0, not of TwinBody-Goal-v0"):
+        PlanLibrary.for_env(DEFAULT_LIBRARY, gym.make("TwinBody-Goal-v0"))
+
+
+def test_a_group_of_perturbations_alone() -> None:
+    only = ROBUST.only("sensors")
+    assert only.imu_rate_noise == ROBUST.imu_rate_noise and only.encoder_resolution == ROBUST.encoder_resolution
+    assert only.release_spin == only.motor_time_constant == only.mass_spread == 0.0
+    assert ROBUST.only("motors") == Perturbations(motor_time_constant=ROBUST.motor_time_constant)
+    with pytest.raises(ValueError, match="group must be one of release, sensors, motors, model, got 'imu'"):
+        ROBUST.only("imu")

@@ -11,6 +11,13 @@ After the horizon (the CoM at the device's reach, a few milliseconds before touc
 regulator holds the posture: it stops the hinges within a control period, and with them the
 L-body. It uses only the observation.
 
+Drops as they happen (:mod:`twinbody_gym.perturbations`): the expert knows its sensors' and motors'
+specifications, not the episode's draws, and its model stays nominal. Rates at release within the
+IMU's error bound are read as a release at rest (planned from the library, and known to carry no
+angular momentum); a release with spin is planned with the full model, from the library's drops at
+rest near it, its hinges stopped at the horizon; with lagging motors each command leads the lag
+(:meth:`ExpertPolicy._lead`). :class:`~twinbody_gym.replanning.ReplanningExpert` re-plans in flight.
+
 ``predict`` has the shape of a stable-baselines3 policy's, so evaluation treats all policies alike.
 """
 
@@ -45,6 +52,7 @@ class Plan:
     x_ref: Array  # (n+1, 11) analytic-model states at each control step
     u_ref: Array  # (n, 2) normalised torques τ/τmax
     gains: Array  # (n, 2, 10)
+    target: Target  # what it lands on
 
 
 class ExpertPolicy:
@@ -63,8 +71,16 @@ class ExpertPolicy:
         iteration_budget: IPOPT iterations a plan may spend (see :class:`LandingOCP`); ``None``: the
             whole cascade, as long as it takes.
         jit: compile the NLP's dynamics to C (pays from about 20 drops in a process).
+        time_budget: wall-clock seconds a plan may spend (see :class:`LandingOCP`); ``None``: no limit.
+        rest_tolerance: body and hinge rates (rad/s) at a drop's first observation up to which it
+            is read as a release at rest (planned as such, with the library, and known to carry no
+            angular momentum for the whole fall). Default :data:`~twinbody_gym.cases.REST_TOLERANCE`
+            (exact rates); :meth:`for_env` takes it from the env's IMU specification.
+        motor_time_constant: the motors' first-order lag (s; the data sheet's, :meth:`for_env` takes
+            the env's). The expert leads its commands so that each control period's mean applied
+            torque is the one it wants (:meth:`_lead`); 0: torques applied at once.
         ocp: a ready :class:`LandingOCP` (its compiled NLPs are reused across drops); overrides
-            ``weights``, ``terminal``, ``library``, ``iteration_budget`` and ``jit``.
+            ``weights``, ``terminal``, ``library``, ``iteration_budget``, ``time_budget`` and ``jit``.
     """
 
     def __init__(
@@ -79,9 +95,17 @@ class ExpertPolicy:
         jit: bool = False,
         ocp: LandingOCP | None = None,
         env_id: str = ENV_ID,
+        time_budget: float | None = None,
+        rest_tolerance: float = REST_TOLERANCE,
+        motor_time_constant: float = 0.0,
     ) -> None:
+        for name, value in (("rest_tolerance", rest_tolerance), ("motor_time_constant", motor_time_constant)):
+            if not (isinstance(value, (int, float)) and 0 <= value < math.inf):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        self.motor_time_constant = float(motor_time_constant)
         self.params = params or TwinBodyParams()
         self.control_period = control_period
+        self.rest_tolerance = float(rest_tolerance)
         if ocp is None:
             ocp = LandingOCP(
                 self.params,
@@ -91,6 +115,7 @@ class ExpertPolicy:
                 library=self._library(library, target, env_id),
                 iteration_budget=iteration_budget,
                 jit=jit,
+                time_budget=time_budget,
             )
         self.ocp = ocp
         self.model = TwinBodyDynamics(self.params, rk4_substeps=2)
@@ -99,6 +124,10 @@ class ExpertPolicy:
         #: plan's horizon (the hold). How far a state is from the plan its label tracks (DAgger).
         self.deviation: dict[int, Array | None] = {}
         self._last: dict[int, tuple[float, Array]] = {}
+        #: Per index, whether its drop was released at rest (``None``: taken over in flight, unknown).
+        self.released_at_rest: dict[int, bool | None] = {}
+        self._applied: dict[int, Array] = {}  # per index, the applied torque its lagging motors hold now
+        self._jacobian_maps: dict[int, Any] = {}  # the step Jacobians mapped over n steps, by n
 
     def _library(
         self, library: str | Path | PlanLibrary | None, target: str | None, env_id: str
@@ -114,8 +143,14 @@ class ExpertPolicy:
 
     @classmethod
     def for_env(cls, env, **kwargs) -> ExpertPolicy:
-        """An expert matched to ``env``'s parameters, control period, target and shipped library."""
+        """An expert matched to ``env``'s parameters, control period, target, shipped library and
+        IMU (``rest_tolerance``: the bound on its rate error, from the env's perturbations; the
+        specification, not the episode's draws) and motors (``motor_time_constant``)."""
         base = env.unwrapped
+        perturbations = getattr(base, "perturbations", None)
+        if perturbations is not None:
+            kwargs.setdefault("rest_tolerance", max(REST_TOLERANCE, perturbations.rate_error_bound))
+            kwargs.setdefault("motor_time_constant", perturbations.motor_time_constant)
         target = base.default_target.face if base.default_target.yaw_free else None
         env_id = env.spec.id if env.spec is not None else ENV_ID
         if target is None and env_id not in DEFAULT_LIBRARIES and kwargs.get("library", "default") == "default":
@@ -139,27 +174,35 @@ class ExpertPolicy:
         actions = np.array([self._act(i, o, bool(s)) for i, (o, s) in enumerate(zip(batch, starts))], dtype=np.float32)
         return (actions if obs.ndim > 1 else actions[0]), state
 
-    def replan(self, obs: Array, index: int = 0) -> Plan:
+    def replan(self, obs: Array, index: int = 0, ocp: LandingOCP | None = None) -> Plan:
         """A new plan from the state of ``obs`` (a moment of the flight, not only the release), warm-
-        started from the rest of index ``index``'s current plan where it has one. The expert's own
-        plans stay as they are: this is the label a re-planning expert would give, ``replan(obs).u_ref[0]``.
+        started from the rest of index ``index``'s current plan where it has one, solved by ``ocp``
+        (default the expert's own). The expert's own plans stay as they are: this is the label a
+        re-planning expert would give, ``replan(obs).u_ref[0]``.
         """
+        ocp = ocp or self.ocp
         t = self._time_since_release(obs)
         warm = None
         plan = self.plans.get(index)
         if plan is not None:
             h = self.control_period
-            dts = self.ocp.horizon(self._equivalent_height(obs))
+            dts = ocp.horizon(self._equivalent_height(obs))
             middle = np.cumsum(dts) - 0.5 * dts  # interval midpoints after now
             k = np.round((t - plan.solution.t[0]) / h).astype(int) + np.floor(middle / h).astype(int)
             warm = [plan.u_ref[np.clip(k, 0, len(plan.u_ref) - 1)] * self.params.tau_max]
-        return self._plan(np.asarray(obs, dtype=float), t, warm)
+        return self._plan(np.asarray(obs, dtype=float), t, warm, ocp, index)
+
+    def compile(self) -> float:
+        """With ``jit``, compile the solver's dynamics before the clock runs; returns the seconds."""
+        return self.ocp.compile()
 
     def reset(self) -> None:
         """Forget all plans."""
         self.plans.clear()
         self.deviation.clear()
         self._last.clear()
+        self.released_at_rest.clear()
+        self._applied.clear()
 
     # ------------------------------------------------------------------ internals
     def _act(self, index: int, obs: Array, episode_start: bool) -> Array:
@@ -173,15 +216,41 @@ class ExpertPolicy:
             new_drop = t < last[0]
         self._last[index] = (t, obs.copy())
         if new_drop:
-            self.plans[index] = self._plan(obs, t)
+            at_rest = bool(np.all(np.abs(self._state_from_obs(obs)[6:11]) <= self.rest_tolerance))
+            self.released_at_rest[index] = True if at_rest and t < 1e-9 else None  # mid-fall: unknown
+            self._applied[index] = np.zeros(2)  # the motors start from rest (a take-over: a guess)
+            self.plans[index] = self._plan(obs, t, index=index)
+        else:
+            self._revise(index, obs, t)
         plan = self.plans[index]
         k = round((t - plan.solution.t[0]) / self.control_period)
         if k >= len(plan.u_ref):
             self.deviation[index] = None
-            return self._hold(obs)
+            return self._lead(index, self._hold(obs))
         dx = self._error(plan.x_ref[max(k, 0)], obs)
         self.deviation[index] = dx
-        return np.clip(plan.u_ref[k] - plan.gains[k] @ dx, -1.0, 1.0)
+        return self._lead(index, np.clip(plan.u_ref[k] - plan.gains[k] @ dx, -1.0, 1.0))
+
+    def _lead(self, index: int, wanted: Array) -> Array:
+        """The command whose lagged torque averages ``wanted`` over the next control period.
+
+        A first-order motor starting at torque ``a`` under command ``c`` applies
+        ``c + (a - c) e^(-t/T)``, on average ``c + (a - c) β`` with ``β = T/h (1 - e^(-h/T))``
+        over a period ``h``: so ``c = (wanted - β a) / (1 - β)``, clipped to the bounds. The motor's
+        torque ``a`` is tracked from the expert's own commands (it is not observed)."""
+        if self.motor_time_constant <= 0:
+            return wanted
+        h, T = self.control_period, self.motor_time_constant
+        decay = math.exp(-h / T)
+        beta = T / h * (1.0 - decay)
+        a = self._applied.get(index, np.zeros(2))
+        command = np.clip((wanted - beta * a) / (1.0 - beta), -1.0, 1.0)
+        self._applied[index] = command + (a - command) * decay
+        return command
+
+    def _revise(self, index: int, obs: Array, t: float) -> None:
+        """Between a drop's first and last step: the plan-once expert keeps its plan
+        (:class:`~twinbody_gym.replanning.ReplanningExpert` re-plans here)."""
 
     def _time_since_release(self, obs: Array) -> float:
         return -obs[Obs.com_speed] / self.params.gravity  # released at rest: v_z = -g t
@@ -221,28 +290,42 @@ class ExpertPolicy:
             return target_from_vector(obs[Obs.goal])
         return target_from_vector(np.r_[obs[Obs.R_target], obs[Obs.yaw_free], 0.0, 0.0, 0.0])  # hinges free
 
-    def _plan(self, obs: Array, t: float, warm_start: list[Array] | None = None) -> Plan:
+    def _plan(
+        self,
+        obs: Array,
+        t: float,
+        warm_start: list[Array] | None = None,
+        ocp: LandingOCP | None = None,
+        index: int = 0,
+    ) -> Plan:
+        ocp = ocp or self.ocp
         x0 = self._state_from_obs(obs)
         target = self._target_from_obs(obs)
         height = float(obs[Obs.com_height]) if t < 1e-9 else self._equivalent_height(obs)
-        if np.all(np.abs(x0[6:11]) <= REST_TOLERANCE):  # at rest: a drop the library can know
-            theta_L = posture.matrix_to_euler123(obs[Obs.R_L].reshape(3, 3))
-            drop = Drop(height=height, posture=np.r_[theta_L, x0[4:6]], target=target)
-            solution = self.ocp.solve(drop)
-        else:
-            solution = self.ocp.solve_state(x0, height, target, warm_start)
+        theta_L = posture.matrix_to_euler123(obs[Obs.R_L].reshape(3, 3))
+        at_rest = Drop(height=height, posture=np.r_[theta_L, x0[4:6]], target=target)  # this release, at rest
+        tolerance = self.rest_tolerance if t < 1e-9 else REST_TOLERANCE  # a release: the IMU's bound
+        if warm_start is None and np.all(np.abs(x0[6:11]) <= tolerance):  # at rest: a drop the library can know
+            x0[6:11] = 0.0  # what rates within the tolerance are read as
+            solution = ocp.solve(at_rest)
+        else:  # released with spin: the library's drops at rest near it are starts; in flight, no
+            like = at_rest if t < 1e-9 else None
+            zero_momentum = self.released_at_rest.get(index)
+            solution = ocp.solve_state(x0, height, target, warm_start, like, zero_momentum)
         solution = dataclasses.replace(solution, t=solution.t + t)  # the plan's clock: time since release
         # The optimal torques at the env's rate (each shooting interval spans whole control periods).
         h = self.control_period
         steps = np.maximum(1, np.round(np.diff(solution.t) / h).astype(int))
         u_ref = np.repeat(solution.tau / self.params.tau_max, steps, axis=0)
         x_ref = self.model.simulate(x0, u_ref * self.params.tau_max, h)
-        return Plan(solution, x_ref, u_ref, self._lqr_gains(x_ref, u_ref))
+        return Plan(solution, x_ref, u_ref, self._lqr_gains(x_ref, u_ref), target)
 
     def _lqr_gains(self, x_ref: Array, u_ref: Array) -> Array:
         """Backward Riccati recursion of the error dynamics linearised along the reference."""
         n, h, tau_max = len(u_ref), self.control_period, self.params.tau_max
-        A, B = self.model.step_jacobians.map(n)(x_ref[:-1].T, (u_ref * tau_max).T, h)
+        if n not in self._jacobian_maps:  # building a mapped CasADi function costs more than calling it
+            self._jacobian_maps[n] = self.model.step_jacobians.map(n)
+        A, B = self._jacobian_maps[n](x_ref[:-1].T, (u_ref * tau_max).T, h)
         A = np.asarray(A).reshape(10, n, 10).transpose(1, 0, 2)  # the map puts step k in columns 10k..10k+9
         B = np.asarray(B).reshape(10, n, 2).transpose(1, 0, 2) * tau_max  # per normalised torque
         # Weights in the error coordinates [δθ_L (rad), δθR (rad), δω_L (rad/s), δθ̇R (rad/s)].

@@ -10,3 +10,6 @@ ROBUST_ENV_ID = "TwinBody-Robust-v0"
 ENV_IDS = (ENV_ID, *CASE_ENV_IDS.values(), ROBUST_ENV_ID)
 #: Random drops, a desired posture drawn per episode; Dict observations (the goal convention).
 GOAL_ENV_ID = "TwinBody-Goal-v0"
+#: Envs whose seeds give another env's drops (perturbed after the drop is drawn): that env's plan
+#: library and demonstrations serve them.
+SAME_DROPS_AS = {ROBUST_ENV_ID: ENV_ID}

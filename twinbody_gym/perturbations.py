@@ -91,12 +91,34 @@ class Perturbations:
     def model_error(self) -> bool:
         return self.mass_spread > 0 or self.inertia_spread > 0 or self.com_offset > 0
 
+    @property
+    def rate_error_bound(self) -> float:
+        """A bound on each axis' error of the observed body rates (rad/s): five standard deviations
+        of the noise and the bias together. What a controller with this IMU's data sheet reads as
+        "at rest" (it knows the sensor's specification, not the episode's draws)."""
+        return 5.0 * math.hypot(self.imu_rate_noise, self.imu_rate_bias)
+
+    def only(self, group: str) -> Perturbations:
+        """These perturbations of one of :data:`GROUPS` alone, the others off."""
+        if group not in GROUPS:
+            raise ValueError(f"group must be one of {', '.join(GROUPS)}, got {group!r}")
+        return Perturbations(**{n: getattr(self, n) for n in GROUPS[group]})
+
     def scaled(self, factor: float) -> Perturbations:
         """Every perturbation times ``factor`` (the spreads capped below 1)."""
         values = {n: getattr(self, n) * factor for n in self.names()}
         for n in ("mass_spread", "inertia_spread"):
             values[n] = min(values[n], 0.99)
         return dataclasses.replace(self, **values)
+
+
+#: The four ways a drop departs from the paper's, by field: how the robustness table turns them up.
+GROUPS: dict[str, tuple[str, ...]] = {
+    "release": ("release_spin",),
+    "sensors": ("imu_orientation_noise", "imu_orientation_bias", "imu_rate_noise", "imu_rate_bias", "encoder_resolution"),
+    "motors": ("motor_time_constant",),
+    "model": ("mass_spread", "inertia_spread", "com_offset"),
+}
 
 
 #: ``TwinBody-Robust-v0``'s levels: a hand that lets go with some spin, a consumer MEMS IMU

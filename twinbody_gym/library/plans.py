@@ -40,7 +40,7 @@ import numpy as np
 from twinbody_gym import posture
 from twinbody_gym.cases import Drop
 from twinbody_gym.goals import GOAL_KINDS, goal_vector
-from twinbody_gym.ids import ENV_ID, GOAL_ENV_ID
+from twinbody_gym.ids import ENV_ID, GOAL_ENV_ID, SAME_DROPS_AS
 from twinbody_gym.library import format as fmt
 from twinbody_gym.library.format import LibraryError, PlanRecord
 from twinbody_gym.observation import Goal
@@ -211,12 +211,13 @@ class PlanLibrary:
 
     @classmethod
     def for_env(cls, path: str | Path, env: Any) -> PlanLibrary:
-        """The library at ``path`` for a made env: refused unless it was solved for the env's id,
+        """The library at ``path`` for a made env: refused unless it was solved for the env's id (or
+        the env whose drops it draws, :data:`~twinbody_gym.ids.SAME_DROPS_AS`),
         parameters, control period and (a single-target library) the env's face target."""
         base = env.unwrapped
         env_id = env.spec.id if env.spec is not None else "this env"
         library = cls.load(path, base.params, base.dt, base.default_target.face)
-        if library.header["env_id"] != env_id:
+        if library.header["env_id"] not in (env_id, SAME_DROPS_AS.get(env_id)):
             raise LibraryError(f"{path} holds drops of {library.header['env_id']}, not of {env_id}")
         return library
 

@@ -3,7 +3,8 @@
 The same for every drop, nothing tuned per drop (:data:`CASCADE`, names in :data:`STAGES`):
 
 1. ``warm_start``: the hard problem (the terminal set as constraints) from the given start;
-2. ``library``: the same from each of the library's guesses (neighbouring solved drops);
+2. ``library``: the same from each of the library's guesses (neighbouring solved drops; for a
+   plan from a state, those of the drop at rest it is given as ``like``);
 3. ``soft``: the soft problem (the terminal residuals as a penalty), which IPOPT converges from
    rest, then the hard problem from its solution;
 4. ``continuation``: from the best soft plan so far (or from rest), a 100x stiffer soft problem,
@@ -19,6 +20,7 @@ If none meets the terminal set, the solver returns the soft plan closest to it
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol
 
@@ -54,6 +56,9 @@ class DropProblem:
     warm_start: list[Array] = field(default_factory=list)
     softs: list[Solution] = field(default_factory=list)
     attempts: list[tuple[str, str, int, str]] = field(default_factory=list)
+    plans: list[Solution] = field(default_factory=list)  # every attempt's plan, soft or hard
+    like: Drop | None = None  # a drop at rest whose library neighbours are tried (a plan from a state)
+    deadline: float = math.inf  # time.perf_counter() at which the time budget is spent
 
     @property
     def n(self) -> int:
@@ -63,6 +68,11 @@ class DropProblem:
     def best_soft(self) -> Solution | None:
         """The soft plan closest to the terminal set so far (its residual counts the clearance)."""
         return min(self.softs, key=lambda r: r.residual) if self.softs else None
+
+    @property
+    def best_plan(self) -> Solution | None:
+        """The plan of any attempt, soft or hard, closest to the terminal set so far."""
+        return min(self.plans, key=lambda r: r.residual) if self.plans else None
 
     @property
     def tgt(self) -> Array:
@@ -136,9 +146,10 @@ class FromLibrary:
     name = "library"
 
     def run(self, ocp: LandingOCP, p: DropProblem) -> Solution | None:
-        if ocp.library is None or p.drop is None:
+        drop = p.drop or p.like
+        if ocp.library is None or drop is None:
             return None
-        return hard_from_torques(ocp, p, self.name, ocp.library.guesses(p.drop, p.dts))
+        return hard_from_torques(ocp, p, self.name, ocp.library.guesses(drop, p.dts))
 
 
 class Soft:
@@ -191,3 +202,5 @@ class Relaxed:
 CASCADE: tuple[Stage, ...] = (WarmStart(), FromLibrary(), Soft(), Continuation(), Loops(), Relaxed())
 #: Their names: what :attr:`Solution.stage` and ``LandingOCP(stages=...)`` take.
 STAGES = tuple(stage.name for stage in CASCADE)
+#: The stages that only start the hard problem from given torques (no soft plan of their own).
+HARD_ONLY_STAGES = ("warm_start", "library")

@@ -105,6 +105,10 @@ class TerminalSet:
       orientation within ``max_error_deg`` of the target, every body angular speed and hinge rate at
       most ``max_rate``. A landing needs no more, and the set is far larger than a point.
 
+    A drop with angular momentum (released spinning) cannot stop turning: for it both kinds bound
+    only the hinge rates (zero, or at most ``max_rate``), so that it lands turning as one rigid body,
+    as slowly as its momentum allows.
+
     For a face target both kinds also ask that every R-body vertex is at least ``clearance`` above
     the L-body's lowest point, in the world frame: the L-body's face touches the ground first. For a
     target that fixes the hinge angles, ``"exact"`` asks for them exactly and ``"criterion"`` within
@@ -238,8 +242,9 @@ class Solution:
         if ts.kind == "criterion":
             error, rate = error - math.radians(ts.max_error_deg), rate - ts.max_rate
             hinge -= math.radians(ts.max_hinge_error_deg)
-        if not self.zero_momentum:  # it cannot stop turning: no rate bound
-            rate = 0.0
+        if not self.zero_momentum:  # it cannot stop turning, only its hinges can
+            hinge_rate = float(np.abs(self.x[-1, 9:11]).max()) if len(self.x) else 0.0
+            rate = hinge_rate - (ts.max_rate if ts.kind == "criterion" else 0.0)
         shortfall = 0.0 if math.isnan(self.clearance) else (ts.clearance - self.clearance) / LENGTH_SCALE
         value = max(error, hinge, rate, shortfall, 0.0)
         return value if math.isfinite(value) else math.inf

@@ -16,7 +16,7 @@ import numpy as np
 from twinbody_gym import posture
 from twinbody_gym.cases import REST_TOLERANCE, Drop
 from twinbody_gym.dynamics import NU
-from twinbody_gym.ocp.cascade import CASCADE, STAGES, BudgetSpentError, DropProblem
+from twinbody_gym.ocp.cascade import CASCADE, HARD_ONLY_STAGES, STAGES, BudgetSpentError, DropProblem
 from twinbody_gym.ocp.guesses import Guess
 from twinbody_gym.ocp.problem import OPTIMAL_RESIDUAL, Solution, TerminalSet, TorqueGuesses, Weights, horizon_steps
 from twinbody_gym.ocp.transcription import Transcription
@@ -53,6 +53,9 @@ class LandingOCP:
         jit: compile the dynamics and their derivatives to machine code with the system's C
             compiler (about 5x faster iterations; the first solve of a process pays the compilation,
             so it suits long runs: benchmarks, evaluations).
+        time_budget: wall-clock seconds a drop may spend (``None``: no limit): IPOPT is stopped
+            when it runs out (between two iterations) and no further NLP is started; the best plan so
+            far is returned, as with ``iteration_budget``. Results then depend on the machine's speed.
     """
 
     def __init__(
@@ -70,6 +73,7 @@ class LandingOCP:
         retry_residual: float = math.radians(30.0),
         iteration_budget: int | None = None,
         jit: bool = False,
+        time_budget: float | None = None,
     ) -> None:
         self.params = params or TwinBodyParams()
         self.weights = weights or Weights()
@@ -85,6 +89,8 @@ class LandingOCP:
             raise ValueError(f"stages must be a non-empty subset of {STAGES}, got {stages!r}")
         if iteration_budget is not None and not (isinstance(iteration_budget, int) and iteration_budget > 0):
             raise ValueError(f"iteration_budget must be a positive integer or None, got {iteration_budget!r}")
+        if time_budget is not None and not (isinstance(time_budget, (int, float)) and 0 < time_budget < math.inf):
+            raise ValueError(f"time_budget must be a finite number of seconds > 0 or None, got {time_budget!r}")
         self.control_period = control_period
         self.dt = dt
         self.terminal = terminal
@@ -96,7 +102,8 @@ class LandingOCP:
         self.retry_residual = retry_residual
         self.iteration_budget = iteration_budget
         self.jit = jit
-        self.transcription = Transcription(self.params, self.weights, max_iter, jit)
+        self.time_budget = time_budget
+        self.transcription = Transcription(self.params, self.weights, max_iter, jit, stoppable=time_budget is not None)
         self.dynamics = self.transcription.dynamics
 
     def settings(self, target: Target | None) -> dict[str, object]:
@@ -142,18 +149,29 @@ class LandingOCP:
         return self._solve(drop, drop.height, drop.target, x0, drop.at_rest, warm_start)
 
     def solve_state(
-        self, x0: Array, height: float, target: Target, warm_start: Solution | list[Array] | None = None
+        self,
+        x0: Array,
+        height: float,
+        target: Target,
+        warm_start: Solution | list[Array] | None = None,
+        like: Drop | None = None,
+        zero_momentum: bool | None = None,
     ) -> Solution:
         """Solve from an analytic-model state ``x0`` (11), as a release from ``height`` (m).
 
         For plans made in flight, where the body rates are measured: no Euler-angle rates (singular
         at θL2 = ±90°) are involved. The zero-momentum model is used if every rate is below
-        :data:`twinbody_gym.cases.REST_TOLERANCE`, or if the rates carry no angular momentum.
-        ``warm_start`` as in :meth:`solve`, on the intervals of :meth:`horizon` ``(height)``.
+        :data:`twinbody_gym.cases.REST_TOLERANCE`. The terminal rate bound is imposed if the state
+        carries no angular momentum: ``zero_momentum`` where the caller knows it (momentum is
+        conserved in flight: a drop released at rest has none, whatever noisy rates or a model
+        slightly off make of it), else judged from the rates. ``warm_start`` as in :meth:`solve`,
+        on the intervals of :meth:`horizon` ``(height)``. ``like``: a drop at rest whose library
+        neighbours the ``"library"`` stage tries (a release with some spin is near the same
+        release at rest, and the library holds drops at rest).
         """
         x0 = np.asarray(x0, dtype=float)
         at_rest = bool(np.all(np.abs(x0[6:11]) <= REST_TOLERANCE))
-        return self._solve(None, height, target, x0, at_rest, warm_start)
+        return self._solve(None, height, target, x0, at_rest, warm_start, like, zero_momentum)
 
     def _zero_momentum(self, x0: Array) -> bool:
         """Whether the state's angular momentum is that of rates below REST_TOLERANCE."""
@@ -169,9 +187,12 @@ class LandingOCP:
         x0: Array,
         at_rest: bool,
         warm_start: Solution | list[Array] | None,
+        like: Drop | None = None,
+        zero_momentum: bool | None = None,
     ) -> Solution:
         start = time.perf_counter()
-        zero_momentum = at_rest or self._zero_momentum(x0)
+        if zero_momentum is None:
+            zero_momentum = at_rest or self._zero_momentum(x0)
         if at_rest:
             x0 = np.r_[x0[0:6], x0[9:11]]
         terminal = self.terminal or TerminalSet.for_target(target)
@@ -182,7 +203,9 @@ class LandingOCP:
                 return dataclasses.replace(stored, solve_time=time.perf_counter() - start)
         if isinstance(warm_start, Solution):
             warm_start = [warm_start.tau]
-        p = DropProblem(drop, target, terminal, x0, at_rest, zero_momentum, dts, list(warm_start or []))
+        p = DropProblem(drop, target, terminal, x0, at_rest, zero_momentum, dts, list(warm_start or []), like=like)
+        if self.time_budget is not None:
+            p.deadline = start + self.time_budget
         result = None
         try:
             for name in self.stages:
@@ -192,9 +215,11 @@ class LandingOCP:
         except BudgetSpentError:
             result = None
         if result is None:
-            if not p.softs:  # nothing to fall back on yet: one soft plan from rest, budget or not
-                p.softs.append(self.attempt(p, "soft", True, p.rest(), budgeted=False)[0])
-            best = p.best_soft
+            # No time left for another NLP, or a cascade of hard starts only: the best plan tried.
+            hard_only = set(self.stages) <= set(HARD_ONLY_STAGES) or time.perf_counter() >= p.deadline
+            best = p.best_soft or (p.best_plan if hard_only else None)
+            if best is None:  # nothing to fall back on yet: one soft plan from rest, budget or not
+                best = self.attempt(p, "soft", True, p.rest(), budgeted=False)[0]
             result = dataclasses.replace(best, status="infeasible" if np.all(np.isfinite(best.x)) else "failed")
         return dataclasses.replace(
             result,
@@ -214,10 +239,14 @@ class LandingOCP:
     ) -> tuple[Solution, bool]:
         """One NLP of the cascade, recorded in ``p.attempts``: the plan (``"optimal"`` if a hard
         problem met the terminal set, else ``"infeasible"``) and whether IPOPT converged.
-        Raises :class:`~twinbody_gym.ocp.cascade.BudgetSpentError` once the drop's budget is spent."""
+        Raises :class:`~twinbody_gym.ocp.cascade.BudgetSpentError` once the drop's budget (iterations
+        or time) is spent."""
         spent = sum(a[2] for a in p.attempts)
         if budgeted and self.iteration_budget is not None and spent >= self.iteration_budget:
             raise BudgetSpentError
+        if budgeted and time.perf_counter() >= p.deadline:
+            raise BudgetSpentError
+        self.transcription.deadline = p.deadline  # where IPOPT is stopped (a time_budget's NLPs)
         t = p.target
         nlp = self.transcription.nlp(p.n, t.yaw_free, soft, p.at_rest, p.zero_momentum, p.terminal, t.fixes_hinges)
         opti = nlp.opti
@@ -243,6 +272,7 @@ class LandingOCP:
         result = self._result(X, U, p, float(value(nlp.cost)), stage, message)
         if converged and not soft and result.residual < OPTIMAL_RESIDUAL:
             result = dataclasses.replace(result, status="optimal")
+        p.plans.append(result)
         return result, converged
 
     def _result(self, X: Array, U: Array, p: DropProblem, cost: float, stage: str, message: str) -> Solution:

@@ -49,6 +49,30 @@ class NLP:
     hinge_tgt: ca.MX  # target hinge angles, where the target fixes them (parameter, 2)
     rho: ca.MX  # weight of the penalty in the soft problem (parameter)
     cost: ca.MX
+    stop: ca.Callback | None = None  # the deadline check (kept alive with the NLP)
+
+
+class _Deadline(ca.Callback):
+    """IPOPT's iteration callback: a non-zero answer stops it (``User_Requested_Stop``) once its
+    transcription's deadline has passed."""
+
+    def __init__(self, transcription: Transcription, nx: int, ng: int, np_: int) -> None:
+        ca.Callback.__init__(self)
+        self.transcription = transcription
+        self.sizes = {"x": nx, "f": 1, "g": ng, "lam_x": nx, "lam_g": ng, "lam_p": np_}
+        self.construct("deadline", {})
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.sizes[ca.nlpsol_out(i)], 1)
+
+    def eval(self, arg: list) -> list:
+        return [1 if time.perf_counter() >= self.transcription.deadline else 0]
 
 
 class Transcription:
@@ -59,13 +83,20 @@ class Transcription:
         weights: the cost weights of Eq. (31).
         max_iter: IPOPT iteration limit of a soft problem; a hard one stops at 100.
         jit: compile the dynamics and their derivatives to machine code (see :data:`JIT_MIN_SOLVES`).
+        stoppable: IPOPT stops between two iterations once ``time.perf_counter()`` passes
+            :attr:`deadline` (a time budget; a Python callback per iteration, so only where asked).
     """
 
-    def __init__(self, params: TwinBodyParams, weights: Weights, max_iter: int = 300, jit: bool = False) -> None:
+    def __init__(
+        self, params: TwinBodyParams, weights: Weights, max_iter: int = 300, jit: bool = False, stoppable: bool = False
+    ) -> None:
         self.params = params
         self.weights = weights
         self.max_iter = max_iter
         self.jit = jit
+        self.stoppable = stoppable
+        #: ``time.perf_counter()`` at which a running solve is stopped (with ``stoppable``).
+        self.deadline = math.inf
         self.dynamics = TwinBodyDynamics(params, rk4_substeps=1)
 
     @lru_cache(maxsize=64)  # noqa: B019  (one NLP per horizon length and problem kind, reused)
@@ -122,8 +153,9 @@ class Transcription:
             q_err = quat_multiply(ca.vertcat(tgt[0], -tgt[1:4]), xf[0:4] / ca.norm_2(xf[0:4]))
             misalignment = ca.sumsqr(q_err[1:4])  # sin²(error / 2)
             psi = q_err[1:4]
-        # With angular momentum the device cannot stop turning: no bound on the final rates then.
-        rates = ca.vertcat(rates_L, rates_hinge) if zero_momentum else ca.DM.zeros(0)
+        # With angular momentum the device cannot stop turning: only its hinges can stop (then it
+        # turns as one rigid body, as slowly as its momentum allows).
+        rates = ca.vertcat(rates_L, rates_hinge) if zero_momentum else rates_hinge
         penalty = misalignment + ca.sumsqr(rates)
         hinge_miss = xf[4:6] - hinge_tgt
         if hinges:
@@ -139,7 +171,7 @@ class Transcription:
             if terminal.kind == "exact":  # Eq. (29)
                 # At zero momentum ω_L = A(θR) θ̇R: θ̇R = 0 stops the L-body too, and asking for both
                 # would make the constraints linearly dependent (IPOPT then stalls).
-                opti.subject_to(ca.vertcat(psi, rates_hinge if zero_momentum else rates) == 0)
+                opti.subject_to(ca.vertcat(psi, rates_hinge) == 0)
                 if hinges:
                     opti.subject_to(hinge_miss == 0)
                 if yaw_free:
@@ -150,16 +182,19 @@ class Transcription:
                 if hinges:
                     bound = math.radians(terminal.max_hinge_error_deg)
                     opti.subject_to(opti.bounded(-bound, hinge_miss, bound))
+                opti.subject_to(opti.bounded(-terminal.max_rate, rates_hinge, terminal.max_rate))
                 if zero_momentum:
                     r2 = terminal.max_rate**2
-                    opti.subject_to(opti.bounded(-terminal.max_rate, rates_hinge, terminal.max_rate))
                     opti.subject_to(ca.vertcat(ca.sumsqr(rates_L), ca.sumsqr(rates_R)) <= r2)
             if yaw_free:
                 opti.subject_to(clearance >= terminal.clearance)
         opti.minimize(cost)
+        options: dict[str, object] = {"print_time": False}
+        if self.stoppable:
+            options["iteration_callback"] = _Deadline(self, opti.nx, opti.ng, opti.np)
         opti.solver(
             "ipopt",
-            {"print_time": False},
+            options,
             # A small initial barrier: the start is often near a hinge bound (Case 1: θR2 = -82.6°).
             {
                 "print_level": 0,
@@ -171,7 +206,7 @@ class Transcription:
                 "sb": "yes",
             },
         )
-        return NLP(opti, X, U, x0, dts, tgt, hinge_tgt, rho, cost)
+        return NLP(opti, X, U, x0, dts, tgt, hinge_tgt, rho, cost, options.get("iteration_callback"))
 
     def _omega_L(self, theta_R: ca.MX, theta_R_dot: ca.MX, m: int) -> ca.MX:
         """``ω_L = A(θR) θ̇R`` (3×m) for m columns of hinge angles and rates."""

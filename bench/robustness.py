@@ -1,0 +1,308 @@
+"""The robustness table: both experts and the learned policies as each perturbation is turned up.
+
+Conditions: the nominal drop; each group of :data:`twinbody_gym.perturbations.GROUPS` (release spin,
+sensors, motors, model errors) alone at ``--levels`` times its ``TwinBody-Robust-v0`` level
+(:data:`~twinbody_gym.perturbations.ROBUST`); then all of them together at those levels. Drop ``i``
+of every condition is ``TwinBody-v0``'s ``reset(seed=SEED + i)`` with the condition's perturbations
+as ``gym.make`` arguments: the same drop for every policy and condition (and the same spin
+direction, sensor and model draws at every level, :mod:`twinbody_gym.perturbations`). The drops
+(seeds 3,000,000 on) are none that a shipped policy trained on or was selected on.
+
+Policies (``--policies``, from :data:`agents.registry.POLICIES`): ``expert`` (plans once at release,
+tracks with TVLQR), ``expert_replan`` (re-plans every 50 ms within 50 ms, its first plan within
+2 s: :mod:`twinbody_gym.replanning`), ``dagger`` and ``sac`` (trained on nominal drops),
+``sac_robust`` (trained on ``TwinBody-Robust-v0``). Both experts know the sensors' and motors'
+specifications (``ExpertPolicy.for_env``), not the episode's draws; their model is nominal.
+
+    python bench/robustness.py --drops 40 --json bench/results/robustness.json --plot docs/robustness.png
+    python bench/robustness.py --replot bench/results/robustness.json --plot docs/robustness.png
+
+Each finished (condition, policy, drop) goes to ``<json>.journal`` at once: an interrupted run
+resumes where it stopped, and a policy added later flies only its own drops. The summary holds the
+success rate of each policy in each condition (Wilson 95% interval), the re-planning expert's
+re-plan times (median, p95) and share accepted, and the first-plan times of both experts.
+
+Last line: ``replan_vs_once_landings: X``, the re-planning expert's landings over the plan-once
+expert's, summed over the perturbed conditions, in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import twinbody_gym  # noqa: F401  (registers the envs)
+from agents.evaluation import run_episode, wilson_interval
+from agents.registry import POLICIES, PolicyLoadError
+from twinbody_gym.expert import ExpertPolicy
+from twinbody_gym.ids import ENV_ID
+from twinbody_gym.library import PlanLibrary
+from twinbody_gym.ocp import LandingOCP
+from twinbody_gym.parallel import BackendError, add_backend_arguments, backend_from_args
+from twinbody_gym.perturbations import GROUPS, ROBUST, Perturbations
+from twinbody_gym.replanning import FIRST_PLAN_BUDGET, ReplanningExpert
+
+#: Drop i of every condition is reset(seed=SEED + i).
+SEED = 3_000_000
+LEVELS = (0.5, 1.0, 2.0)
+POLICY_NAMES = ("expert", "expert_replan", "dagger", "sac", "sac_robust")
+#: The experts, built here on solvers shared by every condition; ``expert_replan_unbounded`` (not in
+#: the default list) is the re-planning expert without its time budgets (the whole cascade at
+#: release, re-plans ended by IPOPT's iteration limit alone): what the budgets cost in landings.
+EXPERTS = ("expert", "expert_replan", "expert_replan_unbounded")
+
+
+def conditions(levels: tuple[float, ...] = LEVELS) -> dict[str, Perturbations]:
+    """The conditions by name: ``nominal``, ``<group>@<level>``, ``all@<level>``."""
+    out = {"nominal": Perturbations()}
+    for group in (*GROUPS, "all"):
+        for level in levels:
+            scaled = ROBUST.scaled(level)
+            out[f"{group}@{level:g}"] = scaled if group == "all" else scaled.only(group)
+    return out
+
+
+# ---------------------------------------------------------------------- one worker's state
+_ENVS: dict[str, gym.Env] = {}
+_OCPS: dict[str, LandingOCP] = {}  # per expert kind: the first plan's solver, its NLPs reused across conditions
+_REPLANNERS: dict[str, LandingOCP] = {}  # per re-planning expert: the re-plans' solver
+_LEARNED: dict[str, Any] = {}
+
+
+def _env(name: str, perturbations: Perturbations) -> gym.Env:
+    if name not in _ENVS:
+        _ENVS[name] = gym.make(ENV_ID, perturbations=perturbations)
+    return _ENVS[name]
+
+
+def _expert(policy: str, env: gym.Env) -> ExpertPolicy:
+    """The expert for this condition's sensors and motors, on solvers shared by all conditions."""
+    base = env.unwrapped
+    if policy not in _OCPS:
+        library = PlanLibrary.default(base.params, base.dt, base.default_target.face)
+        budget = FIRST_PLAN_BUDGET if policy == "expert_replan" else None
+        _OCPS[policy] = LandingOCP(base.params, control_period=base.dt, library=library, jit=True, time_budget=budget)
+        _OCPS[policy].compile()
+    if policy == "expert":
+        return ExpertPolicy.for_env(env, ocp=_OCPS[policy])
+    unbounded = {"replan_budget": 1e3} if policy == "expert_replan_unbounded" else {}
+    expert = ReplanningExpert.for_env(env, ocp=_OCPS[policy], replanner=_REPLANNERS.get(policy), **unbounded)
+    _REPLANNERS[policy] = expert.replanner
+    return expert
+
+
+def _learned(policy: str, env: gym.Env, paths: dict[str, str | None]) -> Any:
+    if policy not in _LEARNED:
+        path = paths.get(policy)
+        _LEARNED[policy] = POLICIES[policy].load(env, None if path is None else Path(path), 1)
+    return _LEARNED[policy]
+
+
+def fly(levels: tuple[float, ...], paths: dict[str, str | None], items: list[tuple[str, str, int]]) -> list[dict]:
+    """Each ``(condition, policy, seed)``: one record."""
+    table = conditions(levels)
+    out = []
+    for condition, policy, seed in items:
+        env = _env(condition, table[condition])
+        actor = _expert(policy, env) if policy in EXPERTS else _learned(policy, env, paths)
+        start = len(getattr(actor, "replans", []))
+        r = run_episode(env, actor, seed, policy)
+        record = {
+            "condition": condition,
+            "policy": policy,
+            "seed": seed,
+            "success": r.success,
+            "energy": r.energy,
+            "orientation_error_deg": None if math.isnan(r.orientation_error_deg) else r.orientation_error_deg,
+            "contact_body": r.contact_body,
+            "first_decision_ms": r.decision_time_first_ms,
+        }
+        if policy in EXPERTS:
+            record["plan_status"] = actor.plans[0].solution.status if actor.plans else None
+        if policy.startswith("expert_replan"):
+            replans = actor.replans[start:]
+            record["replan_seconds"] = [round(p.seconds, 5) for p in replans]
+            record["replans_accepted"] = sum(p.accepted for p in replans)
+        out.append(record)
+    return out
+
+
+# ---------------------------------------------------------------------- the summary
+def summarize(records: list[dict], names: list[str], policies: list[str]) -> dict[str, Any]:
+    table: dict[str, dict[str, Any]] = {}
+    for c in names:
+        table[c] = {}
+        for p in policies:
+            rs = [r for r in records if r["condition"] == c and r["policy"] == p]
+            wins = sum(r["success"] for r in rs)
+            table[c][p] = {
+                "landed": wins,
+                "drops": len(rs),
+                "success_rate": wins / len(rs) if rs else None,
+                "success_ci95": list(wilson_interval(wins, len(rs))) if rs else None,
+            }
+    out: dict[str, Any] = {"table": table}
+    replan = [r for r in records if r["policy"] == "expert_replan"]  # the budgeted one
+    seconds = np.array([s for r in replan for s in r["replan_seconds"]])
+    if len(seconds):
+        out["replan_seconds_median"] = float(np.median(seconds))
+        out["replan_seconds_p95"] = float(np.percentile(seconds, 95))
+        out["replans"] = len(seconds)
+        out["replans_accepted"] = float(sum(r["replans_accepted"] for r in replan) / len(seconds))
+    for p in EXPERTS:
+        first = np.array([r["first_decision_ms"] for r in records if r["policy"] == p]) / 1e3
+        if len(first):
+            out[f"{p}_first_plan_seconds_median"] = float(np.median(first))
+            out[f"{p}_first_plan_seconds_p95"] = float(np.percentile(first, 95))
+    return out
+
+
+def plot(summary: dict[str, Any], path: Path) -> None:
+    """Success against level, one panel per group and one for all together, a line per policy."""
+    from twinbody_gym.plotting import pyplot
+
+    plt = pyplot()
+    table, levels = summary["table"], summary["levels"]
+    policies = summary["policies"]
+    panels = (*GROUPS, "all")
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.0 * len(panels), 3.2), sharey=True)
+    for ax, group in zip(axes, panels):
+        xs = [0.0, *levels]
+        for p in policies:
+            cells = [table["nominal"][p], *(table[f"{group}@{lv:g}"][p] for lv in levels)]
+            if any(c["drops"] == 0 for c in cells):
+                continue
+            ys = np.array([c["success_rate"] for c in cells])
+            lo, hi = np.array([c["success_ci95"] for c in cells]).T
+            line = ax.plot(xs, ys, marker="o", label=p)[0]
+            ax.fill_between(xs, lo, hi, color=line.get_color(), alpha=0.12)
+        ax.set_title(group if group != "all" else "all together", fontsize=10)
+        ax.set_xlabel(f"level (x {ENV_ID.replace('-v0', '-Robust-v0')}'s)", fontsize=8)
+        ax.set_xticks(xs)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("landing success")
+    axes[0].set_ylim(0, 1)
+    drawn = [ax for ax in axes if ax.lines]
+    if drawn:
+        drawn[-1].legend(fontsize=7, loc="upper right")
+    fig.suptitle(f"{summary['drops']} drops per condition, the same for every policy (95% Wilson bands)", fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def markdown(summary: dict[str, Any]) -> str:
+    """The table as Markdown: a row per condition, landings per policy."""
+    policies = summary["policies"]
+    lines = ["| condition | " + " | ".join(policies) + " |", "| --- |" + " ---: |" * len(policies)]
+    for c, row in summary["table"].items():
+        cells = [f"{row[p]['landed']}/{row[p]['drops']}" if row[p]["drops"] else "-" for p in policies]
+        lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--drops", type=int, default=40, help="drops per condition")
+    parser.add_argument("--levels", default=",".join(f"{lv:g}" for lv in LEVELS), help="levels, times ROBUST's")
+    parser.add_argument("--policies", default=",".join(POLICY_NAMES), help="comma-separated policy names")
+    parser.add_argument("--conditions", default=None, help="fly only these conditions (default: all)")
+    parser.add_argument("--sac-robust-model", default=None, help="the sac_robust policy's file (default: shipped)")
+    parser.add_argument("--json", type=Path, default=None, help="the summary; <json>.journal holds each drop")
+    parser.add_argument("--plot", type=Path, default=None, help="a PNG of success against level")
+    parser.add_argument("--replot", type=Path, default=None, help="only plot this summary")
+    add_backend_arguments(parser)
+    args = parser.parse_args(argv)
+    if args.replot is not None:
+        if not args.replot.is_file() or args.plot is None:
+            print(f"error: --replot needs --plot and an existing file (got {args.replot})")
+            return 2
+        plot(json.loads(args.replot.read_text()), args.plot)
+        return 0
+    policies = [p for p in args.policies.split(",") if p]
+    unknown = [p for p in policies if p not in POLICIES and p not in EXPERTS]
+    try:
+        levels = tuple(float(v) for v in args.levels.split(",") if v)
+    except ValueError:
+        levels = ()
+    if args.json is None or args.drops < 1 or unknown or not policies or not levels or min(levels) <= 0:
+        print(
+            f"error: --json is required, --drops >= 1 (got {args.drops}), --policies from {', '.join(POLICIES)} "
+            f"(unknown: {', '.join(unknown) or 'none'}), --levels positive numbers (got {args.levels!r})"
+        )
+        return 2
+    names = list(conditions(levels))
+    flown = names if args.conditions is None else [c for c in args.conditions.split(",") if c]
+    if set(flown) - set(names) or not flown:
+        print(f"error: --conditions from {', '.join(names)}, got {args.conditions!r}")
+        return 2
+    paths = {"sac_robust": args.sac_robust_model}
+    probe = gym.make(ENV_ID)
+    for p in policies:  # a missing or unreadable file fails now, not in a worker an hour in
+        if p not in EXPERTS:
+            try:
+                POLICIES[p].load(probe, None if paths.get(p) is None else Path(paths[p]), 1)
+            except PolicyLoadError as err:
+                print(f"error: {err}")
+                return 2
+    journal = args.json.with_name(args.json.name + ".journal")
+    done = [json.loads(line) for line in journal.read_text().splitlines()] if journal.exists() else []
+    # One record per (condition, policy, drop): runs of several policies may share a journal.
+    done = list({(r["condition"], r["policy"], r["seed"]): r for r in done}.values())
+    have = {(r["condition"], r["policy"], r["seed"]) for r in done}
+    seeds = range(SEED, SEED + args.drops)
+    # By policy, then seed: a worker's chunk keeps one policy (and its solvers) warm.
+    todo = [(c, p, s) for p in policies for s in seeds for c in flown if (c, p, s) not in have]
+    try:
+        backend = backend_from_args(args, items=len(todo))
+    except BackendError as err:
+        print(f"error: {err}")
+        return 2
+    journal.parent.mkdir(parents=True, exist_ok=True)
+    started = time.time()
+    with backend, journal.open("a") as out:
+        work = functools.partial(fly, levels, paths)
+        for _, records in backend.iter_chunks(work, todo, chunk=len(flown)):
+            for r in records:
+                out.write(json.dumps(r) + "\n")
+                done.append(r)
+            out.flush()
+            landed = sum(r["success"] for r in records)
+            print(f"[{time.time() - started:7.0f} s] {records[0]['policy']:<14} drop {records[0]['seed']}: "
+                  f"{landed}/{len(records)} conditions landed", flush=True)  # fmt: skip
+    # The summary holds every policy of the journal (a later run may add one), on these drops.
+    policies = [*policies, *sorted({r["policy"] for r in done} - set(policies))]
+    records = [r for r in done if r["condition"] in names and r["policy"] in policies and r["seed"] in seeds]
+    summary = {"drops": args.drops, "seed": SEED, "levels": list(levels), "policies": policies, "conditions": {
+        c: {k: v for k, v in vars(p).items() if v} for c, p in conditions(levels).items()
+    }}  # fmt: skip
+    summary.update(summarize(records, names, policies))
+    summary["records"] = sorted(records, key=lambda r: (r["policy"], r["condition"], r["seed"]))
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(summary, indent=1) + "\n")
+    if args.plot is not None:
+        plot(summary, args.plot)
+    print(markdown(summary))
+    for key in ("replan_seconds_median", "replan_seconds_p95", "replans_accepted"):
+        if key in summary:
+            print(f"{key}: {summary[key]:.4g}")
+    if set(EXPERTS) <= set(policies):
+        perturbed = [c for c in names if c != "nominal"]
+        once = sum(summary["table"][c]["expert"]["landed"] for c in perturbed)
+        replan = sum(summary["table"][c]["expert_replan"]["landed"] for c in perturbed)
+        print(f"replan_vs_once_landings: {replan / max(once, 1):.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,158 @@
+"""The time budget of a solve and the expert that re-plans in flight (twinbody_gym.replanning)."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import twinbody_gym  # noqa: F401
+from twinbody_gym.cases import Drop
+from twinbody_gym.expert import ExpertPolicy
+from twinbody_gym.library import DEFAULT_LIBRARY, PlanLibrary
+from twinbody_gym.ocp import LandingOCP
+from twinbody_gym.replanning import MIN_REMAINING_STEPS, ReplanningExpert
+from twinbody_gym.rollout import episode
+from twinbody_gym.targets import face_target
+
+
+def _drop(seed: int) -> Drop:
+    env = gym.make("TwinBody-v0")
+    env.reset(seed=seed)
+    return env.unwrapped.drop
+
+
+def test_a_spent_time_budget_stops_ipopt_and_returns_the_best_plan_so_far() -> None:
+    """Drop 3 takes a soft and a hard NLP (tens of iterations) without a budget; with a budget far
+    below one iteration, IPOPT is stopped at its first iteration and no further NLP starts."""
+    drop = _drop(3)
+    free = LandingOCP(library=None).solve(drop)
+    assert free.status == "optimal" and free.iterations > 20
+    cut = LandingOCP(library=None, time_budget=1e-6).solve(drop)
+    assert cut.status == "infeasible" and np.all(np.isfinite(cut.tau))
+    assert all(a[3] == "User_Requested_Stop" and a[2] <= 1 for a in cut.attempts)
+    assert cut.iterations <= 2
+
+
+@pytest.mark.parametrize("bad", [0, -1.0, math.inf, math.nan, "1"])
+def test_bad_time_budgets_raise(bad) -> None:
+    with pytest.raises(ValueError, match=f"time_budget must be a finite number of seconds > 0 or None, got {bad!r}"):
+        LandingOCP(time_budget=bad)
+
+
+def test_a_release_with_spin_starts_from_the_librarys_drops_at_rest() -> None:
+    """``solve_state(..., like=drop)``: a solved library drop released with 0.2 rad/s of spin is
+    solved from its own stored torques (the ``library`` stage), not from scratch."""
+    library = PlanLibrary.load(DEFAULT_LIBRARY)
+    seed = int(library.rows["seed"][np.flatnonzero(library.rows["status"] == "optimal")[0]])
+    drop = _drop(seed)
+    ocp = LandingOCP(library=library)
+    x0 = np.array(ocp.dynamics.state_from_posture(drop.posture, np.zeros(5))).ravel()
+    x0[6:9] = [0.2, 0.0, 0.0]  # the L-body turning about its x axis
+    with_library = ocp.solve_state(x0, drop.height, drop.target, like=drop)
+    assert with_library.stage == "library" and with_library.feasible and not with_library.zero_momentum
+    # It cannot stop turning; its hinges can, within the terminal set's rate bound.
+    assert np.abs(with_library.x[-1, 9:11]).max() <= with_library.terminal.max_rate + 1e-6
+    without = ocp.solve_state(x0, drop.height, drop.target)
+    assert without.attempts[0][0] != "library"
+
+
+def _solved_seed() -> int:
+    library = PlanLibrary.load(DEFAULT_LIBRARY)
+    return int(library.rows["seed"][np.flatnonzero(library.rows["status"] == "optimal")[0]])
+
+
+def test_the_replanning_expert_replans_on_its_period_and_lands() -> None:
+    """A generous budget (deterministic: IPOPT's iteration limit ends each re-plan, not the clock):
+    re-plans every 50 ms until MIN_REMAINING_STEPS before the horizon; the drop lands."""
+    env = gym.make("TwinBody-v0", motor_time_constant=0.01)  # a lag the plans do not know
+    expert = ReplanningExpert.for_env(env, replan_budget=30.0, first_plan_budget=None)
+    steps = episode(env, expert, _solved_seed())
+    assert steps[-1].info["is_success"]
+    times = np.array([r.t for r in expert.replans])
+    assert len(times) >= 3 and np.allclose(np.diff(times), 0.05)
+    n = len(expert.plans[0].u_ref) + round(expert.plans[0].solution.t[0] / env.unwrapped.dt)  # steps to the horizon
+    assert times[-1] <= (n - MIN_REMAINING_STEPS) * env.unwrapped.dt + 1e-9
+    assert any(r.accepted for r in expert.replans)
+    summary = expert.replan_summary()
+    assert summary["replans"] == len(times) and 0 < summary["seconds_median"] <= summary["seconds_p95"]
+
+
+def test_a_failed_replan_keeps_the_current_plan() -> None:
+    """Re-plans cut to one IPOPT iteration cannot meet the terminal set: at each one refused, the
+    expert keeps tracking its plan (the same object) and records the refusal; it lands the drop."""
+    env = gym.make("TwinBody-v0")
+    expert = ReplanningExpert.for_env(env, replan_iterations=1, replan_budget=30.0)
+    obs, _ = env.reset(seed=_solved_seed())
+    terminated, k, refusals = False, 0, 0
+    while not terminated:
+        before, count = expert.plans.get(0), len(expert.replans)
+        action, _ = expert.predict(obs, episode_start=np.array([k == 0]))
+        assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1)
+        if len(expert.replans) > count and not expert.replans[-1].accepted:
+            assert expert.plans[0] is before
+            refusals += 1
+        obs, _, terminated, _, info = env.step(action)
+        k += 1
+    assert refusals >= 1 and all(r.iterations <= 1 for r in expert.replans)
+    assert info["is_success"]
+
+
+def test_the_replanning_expert_refuses_bad_settings() -> None:
+    for kwargs, message in (
+        ({"replan_period": 0.0}, "replan_period must be a finite number of seconds > 0, got 0.0"),
+        ({"replan_budget": -1}, "replan_budget must be a finite number of seconds > 0, got -1"),
+        ({"replan_iterations": 0}, "replan_iterations must be a positive integer, got 0"),
+        ({"first_plan_budget": 0}, "time_budget must be a finite number of seconds > 0 or None, got 0"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            ReplanningExpert(**kwargs)
+
+
+def test_the_plan_once_expert_keeps_its_plan_for_the_whole_drop() -> None:
+    env = gym.make("TwinBody-v0")
+    expert = ExpertPolicy.for_env(env)
+    obs, _ = env.reset(seed=_solved_seed())
+    expert.predict(obs, episode_start=np.array([True]))
+    plan = expert.plans[0]
+    for _ in range(20):
+        obs, *_ = env.step(expert.predict(obs)[0])
+    assert expert.plans[0] is plan and face_target("back") == plan.target
+
+
+def test_the_expert_leads_its_commands_by_the_motors_lag() -> None:
+    """``_lead``: the first-order motor, started where the expert's estimate says, applies on
+    average over the next control period the torque the expert wants (until the command clips)."""
+    expert = ExpertPolicy(motor_time_constant=0.01, control_period=0.01, library=None)
+    h, T = 0.01, 0.01
+    a = np.zeros(2)
+    for wanted in (np.array([0.2, -0.1]), np.array([0.25, 0.05]), np.array([0.0, 0.0])):
+        c = expert._lead(0, wanted)
+        t = np.linspace(0.0, h, 2001)
+        applied = c + (a - c) * np.exp(-t[:, None] / T)
+        assert np.allclose(np.trapezoid(applied, t, axis=0) / h, wanted, atol=1e-6)
+        a = applied[-1]
+    assert np.all(np.abs(expert._lead(0, np.array([1.0, -1.0]))) <= 1.0)  # clipped to the bounds
+
+
+def test_knowing_the_motors_lag_lands_what_ignoring_it_misses() -> None:
+    """Drop 1001 with a 10 ms motor lag: the expert that leads its commands (``for_env`` reads the
+    env's time constant) lands it; told the motors have none, its deadbeat hold overshoots."""
+    env = gym.make("TwinBody-v0", motor_time_constant=0.01)
+    assert ExpertPolicy.for_env(env).motor_time_constant == 0.01
+    assert episode(env, ExpertPolicy.for_env(env), 1001)[-1].info["is_success"]
+    last = episode(env, ExpertPolicy.for_env(env, motor_time_constant=0.0), 1001)[-1].info
+    assert not last["is_success"] and last["max_rate"] > 1.0
+
+
+def test_noisy_rates_at_release_are_read_as_a_release_at_rest() -> None:
+    """With the IMU's rate noise the first observation is never exactly at rest; the expert (told
+    the IMU's bound by ``for_env``) plans the drop as released at rest, with the rate bound."""
+    env = gym.make("TwinBody-v0", imu_rate_noise=0.02, imu_rate_bias=0.01)
+    expert = ExpertPolicy.for_env(env)
+    assert expert.rest_tolerance == pytest.approx(5 * math.hypot(0.02, 0.01))
+    obs, _ = env.reset(seed=_solved_seed())
+    expert.predict(obs, episode_start=np.array([True]))
+    assert expert.released_at_rest[0] and expert.plans[0].solution.zero_momentum
+    with pytest.raises(ValueError, match="rest_tolerance must be a finite number >= 0, got -1"):
+        ExpertPolicy(rest_tolerance=-1)

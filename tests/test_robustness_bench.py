@@ -1,0 +1,56 @@
+"""bench/robustness.py: its conditions, a small run that resumes from its journal, the plot, bad arguments."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+from twinbody_gym.perturbations import GROUPS, ROBUST
+
+ROOT = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("robustness", ROOT / "bench" / "robustness.py")
+robustness = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(robustness)
+
+
+def test_the_conditions_turn_up_one_group_at_a_time_then_all() -> None:
+    table = robustness.conditions((0.5, 2.0))
+    assert list(table) == ["nominal", *(f"{g}@{lv}" for g in (*GROUPS, "all") for lv in ("0.5", "2"))]
+    assert table["motors@2"].motor_time_constant == 2 * ROBUST.motor_time_constant
+    assert table["motors@2"].release_spin == 0.0 and table["sensors@0.5"].motor_time_constant == 0.0
+    assert table["all@0.5"] == ROBUST.scaled(0.5)
+
+
+def test_a_small_run_resumes_from_its_journal_and_plots(tmp_path: Path, capsys) -> None:
+    out, png = tmp_path / "robust.json", tmp_path / "robust.png"
+    argv = ["--drops", "2", "--policies", "zero", "--workers", "1", "--json", str(out), "--plot", str(png)]
+    assert robustness.main([*argv, "--conditions", "nominal,motors@1"]) == 0
+    journal = out.with_name(out.name + ".journal").read_text().splitlines()
+    assert len(journal) == 4 and {json.loads(line)["condition"] for line in journal} == {"nominal", "motors@1"}
+    assert robustness.main(argv) == 0  # the rest of the conditions; the four flown are not flown again
+    journal = out.with_name(out.name + ".journal").read_text().splitlines()
+    assert len(journal) == 2 * len(robustness.conditions())
+    summary = json.loads(out.read_text())
+    assert summary["table"]["nominal"]["zero"] == {
+        "landed": 0, "drops": 2, "success_rate": 0.0, "success_ci95": summary["table"]["nominal"]["zero"]["success_ci95"],
+    }  # fmt: skip
+    assert png.stat().st_size > 10_000
+    assert "| nominal | 0/2 |" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--policies", "cat"], "unknown: cat"),
+        (["--drops", "0"], "--drops >= 1 (got 0)"),
+        (["--levels", "0,1"], "--levels positive numbers (got '0,1')"),
+        (["--conditions", "motors@9", "--policies", "zero"], "--conditions from nominal"),
+        (["--policies", "sac_robust", "--sac-robust-model", "missing.zip"], "model file not found: missing.zip"),
+    ],
+)
+def test_bad_arguments_are_refused_naming_them(argv: list[str], message: str, tmp_path: Path, capsys) -> None:
+    assert robustness.main([*argv, "--json", str(tmp_path / "r.json")]) == 2
+    assert message in capsys.readouterr().out

@@ -1,0 +1,174 @@
+"""The expert that re-plans while it falls: receding horizon from each observation, bounded in time.
+
+:class:`~twinbody_gym.expert.ExpertPolicy` plans once, at release, and tracks that plan with TVLQR.
+When the drop is not the model's (a lagging motor, a heavier body, noisy sensors), tracking can only
+pull the state back towards a trajectory that no longer leads to the target. :class:`ReplanningExpert`
+plans at release within :attr:`~ReplanningExpert.first_plan_budget` seconds, then every
+:attr:`~ReplanningExpert.replan_period` seconds solves the OCP again from the observed state: the hard
+problem (the terminal set as constraints) over the rest of the fall, warm-started from its own
+current plan, stopped after :attr:`~ReplanningExpert.replan_budget` seconds. The new plan replaces
+the current one only if, flown open loop in the analytic model from the observed state, it ends
+closer to the terminal set than the current plan's remaining torques do (or, having met the set in
+the NLP, no farther); otherwise the expert keeps
+tracking its current plan (a re-plan that fails never leaves it without an action). Every re-plan
+is recorded (:attr:`~ReplanningExpert.replans`, :meth:`~ReplanningExpert.replan_summary`).
+
+A time budget makes the plans depend on the machine's speed where it cuts a solve short; the
+records say how often it did (``status`` ``"infeasible"`` with IPOPT stopped).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from twinbody_gym.expert import ExpertPolicy, Plan
+from twinbody_gym.ocp import LandingOCP
+from twinbody_gym.posture import Array
+
+#: Residuals within this (rad, or rad/s) of each other are equal: an optimal plan ends on the terminal
+#: set's boundary, and its rollout at the control rate lands a fraction of a degree on either side.
+ROLLOUT_TOLERANCE = math.radians(1.0)
+#: The defaults: a plan at release within 2 s, a re-plan every 50 ms with 30 ms for its NLP (the
+#: rest of a re-plan, two rollouts and the TVLQR gains, takes a few milliseconds more).
+FIRST_PLAN_BUDGET = 2.0
+REPLAN_PERIOD = 0.05
+REPLAN_BUDGET = 0.03
+#: Re-planning stops this many control periods before the horizon: the hold takes over there, and a
+#: plan of one or two intervals has nothing left to choose.
+MIN_REMAINING_STEPS = 3
+
+
+@dataclass(frozen=True)
+class Replan:
+    """One re-plan in flight.
+
+    Attributes:
+        t: time since release (s).
+        seconds: wall time of the re-plan (the NLP, the rollouts, the TVLQR gains).
+        accepted: whether the new plan replaced the current one.
+        status: the new plan's :attr:`~twinbody_gym.ocp.Solution.status`.
+        iterations: IPOPT iterations spent.
+        residual: how far the new plan, flown open loop from the observed state, ends from the
+            terminal set (:attr:`~twinbody_gym.ocp.Solution.residual`).
+        kept_residual: the same for the rest of the current plan.
+    """
+
+    t: float
+    seconds: float
+    accepted: bool
+    status: str
+    iterations: int
+    residual: float
+    kept_residual: float
+
+
+class ReplanningExpert(ExpertPolicy):
+    """The optimal-control expert, re-planning in flight (receding horizon) within time budgets.
+
+    Args:
+        params, control_period, **kwargs: as :class:`~twinbody_gym.expert.ExpertPolicy` (``library``,
+            ``weights``, ``jit``, ...); its ``time_budget`` is ``first_plan_budget``.
+        replan_period: seconds between re-plans (whole control periods, at least one).
+        first_plan_budget: wall-clock seconds the plan at release may spend (the whole cascade,
+            starting from the library); ``None``: no limit, as the plan-once expert.
+        replan_budget: wall-clock seconds a re-plan's NLP may spend (IPOPT is stopped then).
+        replan_iterations: IPOPT iterations a re-plan may spend (a bound that does not depend on
+            the machine; the time budget usually ends it first).
+        replanner: a ready solver for the re-plans (its NLPs reused across experts); overrides
+            ``replan_budget`` and ``replan_iterations``.
+    """
+
+    def __init__(
+        self,
+        params: Any = None,
+        control_period: float = 0.01,
+        *,
+        replan_period: float = REPLAN_PERIOD,
+        first_plan_budget: float | None = FIRST_PLAN_BUDGET,
+        replan_budget: float = REPLAN_BUDGET,
+        replan_iterations: int = 30,
+        replanner: LandingOCP | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if not (isinstance(replan_period, (int, float)) and math.isfinite(replan_period) and replan_period > 0):
+            raise ValueError(f"replan_period must be a finite number of seconds > 0, got {replan_period!r}")
+        if not (isinstance(replan_budget, (int, float)) and math.isfinite(replan_budget) and replan_budget > 0):
+            raise ValueError(f"replan_budget must be a finite number of seconds > 0, got {replan_budget!r}")
+        if not (isinstance(replan_iterations, int) and replan_iterations > 0):
+            raise ValueError(f"replan_iterations must be a positive integer, got {replan_iterations!r}")
+        super().__init__(params, control_period, time_budget=first_plan_budget, **kwargs)
+        self.replan_steps = max(1, round(replan_period / control_period))
+        self.replan_period = self.replan_steps * control_period
+        self.first_plan_budget = first_plan_budget
+        self.replan_budget = replan_budget
+        self.replanner = replanner or LandingOCP(
+            self.params,
+            self.ocp.weights,
+            self.ocp.dt,
+            control_period,
+            terminal=self.ocp.terminal,
+            stages=("warm_start",),
+            max_iter=replan_iterations,
+            time_budget=replan_budget,
+            jit=self.ocp.jit,
+        )
+        #: Every re-plan so far, over all drops (:meth:`reset` keeps them).
+        self.replans: list[Replan] = []
+        self._tried: dict[int, float] = {}  # per index, the time of its last re-plan
+
+    def compile(self) -> float:
+        """Compile both solvers' dynamics (with ``jit``) before the clock runs; returns the seconds."""
+        return self.ocp.compile() + self.replanner.compile()
+
+    def replan_summary(self) -> dict[str, float]:
+        """Re-plans so far: how many, the share accepted, and their wall time (median, p95, s)."""
+        seconds = np.array([r.seconds for r in self.replans])
+        return {
+            "replans": len(self.replans),
+            "accepted": float(np.mean([r.accepted for r in self.replans])) if self.replans else math.nan,
+            "seconds_median": float(np.median(seconds)) if len(seconds) else math.nan,
+            "seconds_p95": float(np.percentile(seconds, 95)) if len(seconds) else math.nan,
+            "seconds_max": float(seconds.max()) if len(seconds) else math.nan,
+        }
+
+    # ------------------------------------------------------------------ internals
+    def _revise(self, index: int, obs: Array, t: float) -> None:
+        plan = self.plans[index]
+        last = self._tried.get(index)
+        if last is None or last > t:  # a new drop since
+            last = float(plan.solution.t[0])
+        h = self.control_period
+        k = round((t - plan.solution.t[0]) / h)
+        if round((t - last) / h) < self.replan_steps or len(plan.u_ref) - k < MIN_REMAINING_STEPS:
+            return
+        start = time.perf_counter()
+        self._tried[index] = t
+        x0 = self._state_from_obs(obs)
+        candidate = self.replan(obs, index, self.replanner)
+        residual = self._residual(candidate, candidate.x_ref[-1])
+        kept = self._residual(candidate, self.model.simulate(x0, plan.u_ref[k:] * self.params.tau_max, h)[-1])
+        # Only a plan that met the set, and ends no farther from it flown from here: IPOPT's unconverged
+        # iterates, accepted where closer, lost landings (10 drops per perturbation: 1-3 each).
+        optimal = candidate.solution.status == "optimal"
+        accepted = optimal and residual <= kept + ROLLOUT_TOLERANCE
+        if accepted:
+            self.plans[index] = candidate
+        s = candidate.solution
+        self.replans.append(Replan(t, time.perf_counter() - start, accepted, s.status, s.iterations, residual, kept))
+
+    def _residual(self, plan: Plan, x_end: Array) -> float:
+        """:attr:`Solution.residual` of a plan of ``plan``'s kind (terminal set, momentum) ending at ``x_end``."""
+        error, rate, clearance, hinge = self.replanner.final_state_measures(x_end, plan.target)
+        return dataclasses.replace(
+            plan.solution,
+            orientation_error_deg=math.degrees(error),
+            max_final_rate=rate,
+            clearance=clearance,
+            hinge_error_deg=math.degrees(hinge),
+        ).residual
