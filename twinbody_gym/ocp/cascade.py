@@ -14,7 +14,9 @@ The same for every drop, nothing tuned per drop (:data:`CASCADE`, names in :data
    (:meth:`TerminalSet.relaxed`) from the best soft plan so far (or from rest).
 
 If none meets the terminal set, the solver returns the soft plan closest to it
-(:attr:`Solution.residual`, which counts the clearance), marked infeasible.
+(:attr:`Solution.residual`, which counts the clearance), marked infeasible; where no soft plan was
+made and none can be (a cascade of :data:`HARD_ONLY_STAGES`, or the time budget spent), the plan of
+any attempt closest to it.
 """
 
 from __future__ import annotations
