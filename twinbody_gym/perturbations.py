@@ -45,6 +45,9 @@ from twinbody_gym import posture
 from twinbody_gym.observation import Obs
 from twinbody_gym.posture import Array
 
+#: The factors drawn in [1 - value, 1 + value]: each must stay below 1.
+_SPREADS = ("mass_spread", "inertia_spread")
+
 
 @dataclass(frozen=True)
 class Perturbations:
@@ -67,7 +70,7 @@ class Perturbations:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"{f.name} must be a finite number >= 0, got {value!r}")
             object.__setattr__(self, f.name, float(value))
-        for name in ("mass_spread", "inertia_spread"):
+        for name in _SPREADS:
             if getattr(self, name) >= 1.0:
                 raise ValueError(
                     f"{name} must be < 1: a factor of 1 - {getattr(self, name)!r} would make a mass or an inertia "
@@ -81,15 +84,11 @@ class Perturbations:
 
     @property
     def observation_noise(self) -> bool:
-        return any(
-            getattr(self, n) > 0
-            for n in ("imu_orientation_noise", "imu_orientation_bias", "imu_rate_noise", "imu_rate_bias",
-                      "encoder_resolution")
-        )  # fmt: skip
+        return any(getattr(self, n) > 0 for n in GROUPS["sensors"])
 
     @property
     def model_error(self) -> bool:
-        return self.mass_spread > 0 or self.inertia_spread > 0 or self.com_offset > 0
+        return any(getattr(self, n) > 0 for n in GROUPS["model"])
 
     @property
     def rate_error_bound(self) -> float:
@@ -107,7 +106,7 @@ class Perturbations:
     def scaled(self, factor: float) -> Perturbations:
         """Every perturbation times ``factor`` (the spreads capped below 1)."""
         values = {n: getattr(self, n) * factor for n in self.names()}
-        for n in ("mass_spread", "inertia_spread"):
+        for n in _SPREADS:
             values[n] = min(values[n], 0.99)
         return dataclasses.replace(self, **values)
 

@@ -7,11 +7,11 @@ plans at release within :attr:`~ReplanningExpert.first_plan_budget` seconds, the
 :attr:`~ReplanningExpert.replan_period` seconds solves the OCP again from the observed state: the hard
 problem (the terminal set as constraints) over the rest of the fall, warm-started from its own
 current plan, stopped after :attr:`~ReplanningExpert.replan_budget` seconds. The new plan replaces
-the current one only if, flown open loop in the analytic model from the observed state, it ends
-closer to the terminal set than the current plan's remaining torques do (or, having met the set in
-the NLP, no farther); otherwise the expert keeps
-tracking its current plan (a re-plan that fails never leaves it without an action). Every re-plan
-is recorded (:attr:`~ReplanningExpert.replans`, :meth:`~ReplanningExpert.replan_summary`).
+the current one only if IPOPT met the terminal set and, flown open loop in the analytic model from
+the observed state, it ends no farther from the set than the current plan's remaining torques do
+(within :data:`ROLLOUT_TOLERANCE`); otherwise the expert keeps tracking its current plan (a re-plan
+that fails never leaves it without an action). Every re-plan is recorded
+(:attr:`~ReplanningExpert.replans`, :meth:`~ReplanningExpert.replan_summary`).
 
 A time budget makes the plans depend on the machine's speed where it cuts a solve short; the
 records say how often it did (``status`` ``"infeasible"`` with IPOPT stopped).
@@ -105,8 +105,6 @@ class ReplanningExpert(ExpertPolicy):
         super().__init__(params, control_period, time_budget=first_plan_budget, **kwargs)
         self.replan_steps = max(1, round(replan_period / control_period))
         self.replan_period = self.replan_steps * control_period
-        self.first_plan_budget = first_plan_budget
-        self.replan_budget = replan_budget
         self.replanner = replanner or LandingOCP(
             self.params,
             self.ocp.weights,
@@ -121,6 +119,16 @@ class ReplanningExpert(ExpertPolicy):
         #: Every re-plan so far, over all drops (:meth:`reset` keeps them).
         self.replans: list[Replan] = []
         self._tried: dict[int, float] = {}  # per index, the time of its last re-plan
+
+    @property
+    def first_plan_budget(self) -> float | None:
+        """Wall-clock seconds the plan at release may spend (its solver's time budget)."""
+        return self.ocp.time_budget
+
+    @property
+    def replan_budget(self) -> float | None:
+        """Wall-clock seconds a re-plan's NLP may spend (the re-plans' solver's time budget)."""
+        return self.replanner.time_budget
 
     def compile(self) -> float:
         """Compile both solvers' dynamics (with ``jit``) before the clock runs; returns the seconds."""

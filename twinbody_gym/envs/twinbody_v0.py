@@ -208,9 +208,8 @@ class TwinBodyEnv(gym.Env):
         lo, hi = (float(v) for v in height_range)
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
             raise ValueError(f"height_range must be (low, high) with 0 < low <= high, got {height_range!r}")
-        if case is None and lo <= p.reach + extra_reach:
-            # A random posture can put a point of the device `reach` below its CoM.
-            reach = p.reach + extra_reach
+        reach = p.reach + extra_reach
+        if case is None and lo <= reach:  # a random posture can put a point of the device `reach` below its CoM
             raise ValueError(
                 f"height_range low end {lo!r} m cannot hold the device: a random posture puts its lowest "
                 f"point up to {reach:.4f} m below the centre of mass; use a low end above {reach:.4f} m"
