@@ -23,15 +23,23 @@ bound and steers back towards the plan rather than re-planning from the state; e
 how far the visited states were from the plan (``deviation`` in ``rounds.json``) so that the share
 of far labels is measured, not assumed.
 
+**The margin** (``clearance``): the expert's plans end with the R-body 1 mm above the L-body's lowest
+point (the terminal set's clearance), on the boundary of what lands; a learner lands within a few
+millimetres of them, on either side (0.8.0's DAgger touched R-body first on 47 of the 58 report
+drops the expert landed and it did not: ``bench/landing_clearance.py``). So the labels track the training
+drops' plans re-solved with a wider margin (:data:`LABEL_CLEARANCE`), each from its own stored plan,
+into the run's ``library.npz``; the expert that labels has that terminal set, so it flies the stored
+plans without solving. The drops that do not converge with the margin are left out of training.
+
 **The policy** (:class:`DAggerPolicy`) is an MLP on features of the observation that are invariant
 to a turn about the vertical (:func:`features`): gravity and the target's down-facing normal in the
 L frame, the orientation relative to an orientation target, the rates, hinge angles and heights.
 Rotating a drop about the vertical changes neither its fall nor a face target, so the network need
 not learn that symmetry; the mirror symmetry it learns from the doubled data.
 
-A run folder holds ``config.json``, ``rounds/round_<i>.npz`` (every labelled step of round ``i``),
-``rounds/model_<i>.pt``, ``rounds.json`` (per round: labels, landings in training and validation,
-deviations, times) and ``best.pt``. Every finished round is on disk: an interrupted run, started
+A run folder holds ``config.json``, ``library.npz`` (the margin's plans), ``rounds/round_<i>.npz``
+(every labelled step of round ``i``), ``rounds/model_<i>.pt``, ``rounds.json`` (per round: labels,
+landings in training and validation, deviations, times) and ``best.pt``. Every finished round is on disk: an interrupted run, started
 again with ``--resume``, goes on from the first unfinished round and loses no finished one; a
 finished run resumed with a larger ``--rounds`` goes on to more rounds.
 
@@ -64,8 +72,10 @@ from agents.evaluation import run_policy
 from agents.shipped import PRETRAINED_DAGGER  # noqa: F401  (re-exported)
 from twinbody_gym.expert import process_expert
 from twinbody_gym.ids import ENV_ID, GOAL_ENV_ID
-from twinbody_gym.library import LibraryError, PlanLibrary, shipped_library
+from twinbody_gym.library import LIBRARY_SEED_BASE, LibraryError, PlanLibrary, shipped_library
+from twinbody_gym.library.build import CLEARANCE_MAX, build
 from twinbody_gym.observation import Obs
+from twinbody_gym.ocp import JIT_MIN_SOLVES, TerminalSet
 from twinbody_gym.parallel import map_chunks
 from twinbody_gym.rollout import episode
 from twinbody_gym.seeds import VALIDATION_SEED
@@ -75,6 +85,12 @@ from twinbody_gym.wrappers import make_flat
 CONFIG_FILE = "config.json"
 ROUNDS_FILE = "rounds.json"
 BEST_FILE = "best.pt"
+LABELS_LIBRARY_FILE = "library.npz"
+#: The labels' R-body clearance at touchdown (m), against the expert's 1 mm: the learner lands within
+#: a few millimetres of the plans it imitates, and with 1 mm it touched R-body first on 47 of the 58
+#: report drops that the expert landed and it did not (0.8.0's policy; 44 of them within the
+#: orientation criterion). With 4 mm the three seeds land 64.0-64.5% of the report drops (50.5-54.0%).
+LABEL_CLEARANCE = 0.004
 #: Orientation deviations (deg) from the label's plan that ``rounds.json`` counts labels beyond.
 DEVIATION_BANDS_DEG = (5.0, 20.0, 45.0)
 
@@ -154,6 +170,11 @@ class DAggerConfig:
     library: str = "default"
     #: How many of its solved drops (lowest seeds first); ``None``: all of them.
     drops: int | None = None
+    #: The labels' plans re-solved with this R-body clearance (m) at touchdown, from the library's
+    #: own plans (:class:`twinbody_gym.library.build.BuildSolver`), into the run's ``library.npz``;
+    #: the training drops are those solved with it. ``None``: the library's plans as they are.
+    #: ``"auto"``: :data:`LABEL_CLEARANCE` for a face target's env, ``None`` for the goal env.
+    clearance: float | str | None = "auto"
     #: Rounds, round 0 (the expert flies: cloning) included.
     rounds: int = 6
     #: β_i = beta_decay**i: the chance that the expert's action is flown at a step of round i.
@@ -178,6 +199,12 @@ class DAggerConfig:
     torch_threads: int = 1
 
     def __post_init__(self) -> None:
+        if self.clearance == "auto":
+            self.clearance = None if self.env_id == GOAL_ENV_ID else LABEL_CLEARANCE
+        if self.clearance is not None and not (
+            isinstance(self.clearance, (int, float)) and 0 <= self.clearance < CLEARANCE_MAX
+        ):
+            raise DAggerError(f"clearance must be None or in [0, {CLEARANCE_MAX}) m, got {self.clearance!r}")
         for name in ("rounds", "epochs", "batch_size", "eval_episodes", "torch_threads"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -211,10 +238,15 @@ class DAggerConfig:
         path.write_text(json.dumps(self.to_dict(), indent=1) + "\n")
 
     @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> DAggerConfig:
+        """A configuration as :meth:`to_dict` wrote it; one of 0.10.0 or before has no ``clearance``:
+        its labels tracked the library's own plans."""
+        return cls(**{"clearance": None, **values})
+
+    @classmethod
     def read(cls, path: Path) -> DAggerConfig:
         try:
-            values = json.loads(path.read_text())
-            return cls(**values)
+            return cls.from_dict(json.loads(path.read_text()))
         except (OSError, json.JSONDecodeError, TypeError) as err:
             raise DAggerError(f"cannot read the run configuration {path}: {err}") from None
 
@@ -243,7 +275,9 @@ def fly(
     expert's label at each, who flew each step, the deviation from the plan and the landing."""
     th.set_num_threads(1)
     env = make_flat(env_id)
-    expert = process_expert(env, jit=False, library=library)
+    # The labeller is the expert that solved the library (its terminal set: a clearance margin, say),
+    # so that it flies the stored plans rather than solving them again for another set.
+    expert = process_expert(env, jit=False, library=library, terminal=_terminal_of(library))
     learner = None
     if model is not None:
         key = f"{model}@{Path(model).stat().st_mtime_ns}"
@@ -258,6 +292,11 @@ def fly(
         last = episode(env, flier, seed)[-1]
         out.append({**{k: np.asarray(v) for k, v in flier.steps.items()}, "success": bool(last.info["is_success"])})
     return out
+
+
+@functools.lru_cache(maxsize=4)
+def _terminal_of(library: str) -> TerminalSet | None:
+    return PlanLibrary.load(library).terminal
 
 
 class _Mixture:
@@ -318,6 +357,25 @@ class DAggerRun:
         (self.dir / "rounds").mkdir(exist_ok=True)
         log = self.dir / ROUNDS_FILE
         self.log: list[dict[str, Any]] = json.loads(log.read_text()) if log.exists() else []
+        #: The library whose plans the labels track: the config's, or its re-solve with the margin.
+        self.library = config.library_path()
+        if config.clearance is not None:
+            self.library = self._labels_library()
+            solved = set(PlanLibrary.load(self.library).solved_seeds())
+            self.seeds = [s for s in self.seeds if s in solved]
+
+    def _labels_library(self) -> Path:
+        """The run's library of the training drops re-solved with the margin (built once, resumable:
+        an interrupted build goes on where it stopped)."""
+        cfg, out = self.config, self.dir / LABELS_LIBRARY_FILE
+        try:
+            build(
+                out, self.seeds[-1] - LIBRARY_SEED_BASE + 1, cfg.env_id, workers=cfg.workers, progress=self.progress,
+                clearance=cfg.clearance, warm_from=cfg.library_path(), jit=len(self.seeds) >= JIT_MIN_SOLVES,
+            )  # fmt: skip
+        except LibraryError as err:
+            raise DAggerError(str(err)) from None
+        return out
 
     def round_file(self, i: int) -> Path:
         return self.dir / "rounds" / f"round_{i}.npz"
@@ -350,7 +408,7 @@ class DAggerRun:
         started = time.time()
         if not self.round_file(i).exists():  # flown, not yet fitted: reuse the labels
             model = None if i == 0 else str(self.model_file(i - 1))
-            work = functools.partial(fly, cfg.env_id, str(cfg.library_path()), model, cfg.beta(i), (cfg.seed, i))
+            work = functools.partial(fly, cfg.env_id, str(self.library), model, cfg.beta(i), (cfg.seed, i))
             flights = map_chunks(work, self.seeds, cfg.workers, chunk=25, desc=f"round {i} flights", progress=self.progress)
             arrays = {k: np.concatenate([f[k] for f in flights]) for k in ("obs", "label", "by_expert", "deviation")}
             arrays["success"] = np.array([f["success"] for f in flights])
@@ -441,9 +499,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--epochs", type=int, default=None, help=f"epochs per round (default {defaults.epochs})")
     parser.add_argument("--hidden", default=None, help="hidden layer sizes, comma-separated (default 512,512,512)")
     parser.add_argument("--beta-decay", type=float, default=None, help="β_i = BETA_DECAY**i (default 0)")
+    parser.add_argument(
+        "--clearance", type=float, default=None, metavar="M",
+        help=f"the labels' R-body clearance at touchdown in metres (default {LABEL_CLEARANCE} for a face target)",
+    )  # fmt: skip
+    parser.add_argument("--no-clearance", action="store_true", help="the library's plans as they are (1 mm)")
     parser.add_argument("--no-mirror", action="store_true", help="do not add the mirror images")
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--workers", type=int, default=None, help="rollout processes (default: one per core)")
+    parser.add_argument("--torch-threads", type=int, default=None, help="threads of the fits (default 1)")
     parser.add_argument("--out", type=Path, default=None, help="run folder (default: runs/dagger_<env>_<time>)")
     parser.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR", help="go on with a run folder")
     parser.add_argument("--no-progress", dest="progress", action="store_false")
@@ -452,7 +516,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def config_from_args(args: argparse.Namespace) -> DAggerConfig:
     values: dict[str, Any] = {}
-    for name in ("env_id", "library", "drops", "rounds", "epochs", "beta_decay", "seed", "workers"):
+    for name in ("env_id", "library", "drops", "rounds", "epochs", "beta_decay", "seed", "workers", "torch_threads"):
         if getattr(args, name) is not None:
             values[name] = getattr(args, name)
     if args.hidden is not None:
@@ -462,6 +526,8 @@ def config_from_args(args: argparse.Namespace) -> DAggerConfig:
             raise DAggerError(f"--hidden must be comma-separated integers, got {args.hidden!r}") from None
     if args.no_mirror:
         values["mirror"] = False
+    if args.no_clearance or args.clearance is not None:
+        values["clearance"] = None if args.no_clearance else args.clearance
     return DAggerConfig(**values)
 
 
@@ -474,6 +540,9 @@ def main(argv: list[str] | None = None) -> int:
             config, run_dir = DAggerConfig.read(args.resume / CONFIG_FILE), args.resume
             if args.rounds is not None:  # go on to more rounds
                 config = dataclasses.replace(config, rounds=args.rounds)
+            for name in ("workers", "torch_threads"):  # how the work is spread may change; no result does
+                if getattr(args, name) is not None:
+                    config = dataclasses.replace(config, **{name: getattr(args, name)})
         else:
             config = config_from_args(args)
             stamp = time.strftime("%Y%m%d-%H%M%S")

@@ -1,14 +1,15 @@
 """The seeds' spread of DAgger's default recipe: the same run with other seeds, judged on unseen drops.
 
 For each seed, a DAgger run (``agents.dagger``, default configuration but the seed) on all the
-shipped library's solved drops, in ``<--runs>/seed<S>`` (resumed if it is there, skipped if
+shipped library's solved drops (since 0.11.0 their plans re-solved with the labels' clearance
+margin, each run's ``library.npz``), in ``<--runs>/seed<S>`` (resumed if it is there, skipped if
 finished); its best round (chosen on the validation drops, seeds 1,000,000+) and its round 0
 (plain cloning) then fly the report's drops (seeds 0..199, ``evaluate.py``'s), which no run trained
 on or was selected on. The expert's landings on the same drops come from an ``evaluate.py --json``
 report (default ``docs/report/report.json``).
 
-    python bench/dagger_seeds.py --seeds 0,1,2 --json bench/results/dagger_seeds.json
-    python bench/dagger_seeds.py --epochs 40 --runs runs/dagger_seeds_e40 --json bench/results/dagger_seeds_e40.json
+    python bench/dagger_seeds.py --seeds 0,1,2 --runs runs/margin_seeds --json bench/results/dagger_seeds.json
+    python bench/dagger_seeds.py --no-clearance --runs runs/dagger_seeds_e40 --json ...  # 0.8.0-0.10.0's recipe
     python bench/dagger_seeds.py --env TwinBody-Goal-v0 --runs runs/goal_dagger_seeds --json bench/results/goal_dagger_seeds.json
 
 On ``TwinBody-Goal-v0`` the runs train on the goal library, the expert's landings come from
@@ -46,6 +47,7 @@ def main() -> None:
     parser.add_argument("--env", default=ENV_ID, help=f"env id ({ENV_ID} or {GOAL_ENV_ID})")
     parser.add_argument("--expert-report", type=Path, default=None, help="default: docs/report/ report of the env")
     parser.add_argument("--epochs", type=int, default=DAggerConfig().epochs, help="the recipe's passes of round 0")
+    parser.add_argument("--no-clearance", action="store_true", help="labels on the library's own plans (0.10.0)")
     parser.add_argument("--workers", type=int, default=None, help="rollout processes of a run that trains")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
@@ -59,7 +61,8 @@ def main() -> None:
     env = make_flat(args.env)
     runs = []
     for seed in (int(s) for s in args.seeds.split(",")):
-        config = DAggerConfig(env_id=args.env, seed=seed, epochs=args.epochs, workers=args.workers)
+        margin = {"clearance": None} if args.no_clearance else {}
+        config = DAggerConfig(env_id=args.env, seed=seed, epochs=args.epochs, workers=args.workers, **margin)
         run = DAggerRun(config, args.runs / f"seed{seed}", progress=False)
         run.run()
         policy = DAggerPolicy.load(run.dir / BEST_FILE)
@@ -103,6 +106,7 @@ def main() -> None:
     summary = {
         "env": args.env,
         "epochs": args.epochs,
+        "clearance": config.clearance,
         "episodes": len(drops),
         "expert_landed": expert_landed,
         "report_success_mean": float(success.mean()),

@@ -9,7 +9,7 @@ drops come from an ``evaluate.py --json`` report (default ``docs/report/report.j
 ``--run-expert``, are flown here.
 
     python bench/data_scaling.py --json bench/results/data_scaling.json --plot docs/data_scaling.png   # 500, 1000, all
-    python bench/data_scaling.py --epochs 20 ...   # the recipe of 0.6.0-0.7.0, which made the committed curve
+    python bench/data_scaling.py --epochs 20 --no-clearance ...   # the recipe of 0.6.0-0.7.0, which made the committed curve
     python bench/data_scaling.py --library runs/library/plans_TwinBody-v0_4000.npz --sizes all --json ... --plot ...
 
 The last line is the learned-to-expert landing ratio at the largest size.
@@ -58,6 +58,7 @@ def main() -> None:
     parser.add_argument("--run-expert", action="store_true", help="fly the expert here instead of reading it")
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--plot", type=Path, default=None)
+    parser.add_argument("--no-clearance", action="store_true", help="labels on the library's own plans (0.10.0)")
     parser.add_argument("--workers", type=int, default=None)
     args = parser.parse_args()
     seeds = list(range(args.episodes))
@@ -67,7 +68,8 @@ def main() -> None:
     env = gym.make(ENV_ID)
     for size in args.sizes.split(","):
         drops = None if size == "all" else int(size)
-        config = DAggerConfig(library=args.library, drops=drops, epochs=args.epochs, workers=args.workers)
+        margin = {"clearance": None} if args.no_clearance else {}
+        config = DAggerConfig(library=args.library, drops=drops, epochs=args.epochs, workers=args.workers, **margin)
         name = f"dagger_{size}" if args.library == "default" else f"dagger_{Path(args.library).stem}_{size}"
         run = DAggerRun(config, args.runs / name, progress=False)
         run.run()

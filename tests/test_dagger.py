@@ -20,6 +20,7 @@ from twinbody_gym import posture
 from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.ids import GOAL_ENV_ID
 from twinbody_gym.library import DEFAULT_LIBRARIES, DEFAULT_LIBRARY, PlanLibrary
+from twinbody_gym.library.build import build
 from twinbody_gym.observation import Obs
 from twinbody_gym.symmetry import mirror_observation
 from twinbody_gym.wrappers import make_flat
@@ -51,10 +52,13 @@ def test_rounds_are_written_and_logged(tiny_run: DAggerRun) -> None:
 
 def test_labels_are_the_experts_actions_at_the_visited_states(tiny_run: DAggerRun) -> None:
     """Round 1 is flown by the learner; replaying its states through a fresh expert of the same
-    drops gives back every label, and the learner's own actions differ from them."""
+    drops (with the run's library and its margin) gives back every label, and the learner's own
+    actions differ from them."""
     with np.load(tiny_run.round_file(1)) as saved:
         obs, labels, seeds = saved["obs"], saved["label"], saved["seed"]
-    expert = ExpertPolicy.for_env(gym.make("TwinBody-v0"))
+    margin = PlanLibrary.load(tiny_run.library)
+    assert margin.terminal.clearance == dagger.LABEL_CLEARANCE and set(seeds) <= set(margin.solved_seeds())
+    expert = ExpertPolicy.for_env(gym.make("TwinBody-v0"), library=margin, terminal=margin.terminal)
     starts = np.flatnonzero(np.isclose(obs[:, Obs.com_speed], 0.0))
     assert len(starts) == len(seeds)
     replayed = np.array([expert.predict(o, episode_start=np.array([k in set(starts)]))[0] for k, o in enumerate(obs)])
@@ -123,6 +127,21 @@ def test_a_library_drop_that_is_not_stored_is_refused_not_solved() -> None:
         dagger.fly("TwinBody-v0", str(DEFAULT_LIBRARY), None, 1.0, (0, 0), [0])
 
 
+def test_the_labeller_of_a_margin_library_flies_its_stored_plans(tmp_path: Path) -> None:
+    """A library re-solved with a clearance margin is labelled by the expert of its terminal set:
+    the labels start with the stored plans' torques, and no drop needs a solve (an expert of the
+    default set would have to solve every one: the library serves its own settings only)."""
+    out = tmp_path / "margin.npz"
+    library = build(out, drops=3, workers=1, jit=False, progress=False, clearance=4e-3, warm_from=DEFAULT_LIBRARY)
+    assert library.terminal is not None and library.terminal.clearance == 4e-3
+    seed = library.solved_seeds()[0]
+    (flight,) = dagger.fly("TwinBody-v0", str(out), None, 1.0, (0, 0), [seed])
+    row = library.rows["seed"].tolist().index(seed)
+    tau_max = ExpertPolicy().params.tau_max
+    np.testing.assert_allclose(flight["label"][0], library.rows["tau"][row, 0] / tau_max, atol=1e-6)
+    assert flight["success"]
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
@@ -131,6 +150,7 @@ def test_a_library_drop_that_is_not_stored_is_refused_not_solved() -> None:
         (["--drops", "100000"], r"drops=100000 asked for, but .* holds only \d+ solved drops"),
         (["--drops", "0"], r"drops must be a positive integer"),
         (["--hidden", "64,x"], r"--hidden must be comma-separated integers, got '64,x'"),
+        (["--torch-threads", "0"], r"torch_threads must be a positive integer, got 0"),
         (["--resume", "nowhere"], r"nowhere is not a DAgger run folder"),
     ],
 )
@@ -164,7 +184,7 @@ def test_the_shipped_dagger_policy_loads_and_acts() -> None:
     obs, _ = env.reset(seed=0)
     action, _ = policy.predict(obs)
     assert env.action_space.contains(action.astype(np.float32))
-    config = DAggerConfig(**policy.meta["dagger"]["config"])
+    config = DAggerConfig.from_dict(policy.meta["dagger"]["config"])
     assert config.same_run(DAggerConfig(seed=config.seed))  # the default recipe, at some seed
     # the seed of the measured spread whose best round validated best (bench/dagger_seeds.py)
     spread = json.loads((Path(__file__).parent.parent / "bench" / "results" / "dagger_seeds.json").read_text())
@@ -234,7 +254,7 @@ def test_the_goal_dagger_flies_the_table_i_envs_through_the_observation_layout(t
 def test_the_shipped_goal_dagger_is_the_best_validated_seed_of_the_goal_spread() -> None:
     policy = DAggerPolicy.load(PRETRAINED_GOAL_DAGGER)
     assert policy.obs_size == Obs.flat_goal_size
-    config = DAggerConfig(**policy.meta["dagger"]["config"])
+    config = DAggerConfig.from_dict(policy.meta["dagger"]["config"])
     assert config.same_run(DAggerConfig(env_id=GOAL_ENV_ID, seed=config.seed))  # the default recipe on goals
     spread = json.loads((Path(__file__).parent.parent / "bench" / "results" / "goal_dagger_seeds.json").read_text())
     assert spread["env"] == GOAL_ENV_ID

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import gymnasium as gym
 import numpy as np
@@ -211,6 +212,53 @@ def test_an_interrupted_build_resumes_and_loses_no_drop(tmp_path, monkeypatch) -
     assert calls[5:] == [LIBRARY_SEED_BASE + i for i in range(5, 8)]  # nothing solved twice
     assert sorted(library.rows["seed"]) == [LIBRARY_SEED_BASE + i for i in range(8)]
     assert not lib.journal_path(out).exists() and len(PlanLibrary.load(out)) == 8
+
+
+def test_a_build_from_another_library_solves_only_the_drops_it_lacks(tmp_path, monkeypatch) -> None:
+    start, out = tmp_path / "shipped.npz", tmp_path / "bigger.npz"
+    _small_library(4).save(start)
+    stamp = start.stat().st_mtime_ns
+    calls: list[int] = []
+    monkeypatch.setattr(lib, "solve_seeds", lambda *a: _fake_solve(calls, None, *a))
+    library = lib.build(out, drops=6, workers=1, batch=4, jit=False, progress=False, start_from=start)
+    assert calls == [LIBRARY_SEED_BASE + 4, LIBRARY_SEED_BASE + 5]
+    kept = PlanLibrary.load(start)
+    np.testing.assert_array_equal(library.rows["tau"][:4], kept.rows["tau"])  # its drops as they were
+    assert len(PlanLibrary.load(out)) == 6 and len(kept) == 4 and start.stat().st_mtime_ns == stamp
+    other = _small_library(4)
+    other.header["params"]["tau_max"] = 1e-2
+    other.save(tmp_path / "other.npz")
+    assert lib.main(["build", "--from", str(tmp_path / "other.npz"), "--out", str(tmp_path / "new.npz"),
+                     "--drops", "6", "--workers", "1", "--no-progress"]) == 2  # fmt: skip
+    assert not (tmp_path / "new.npz").exists()
+
+
+def test_a_library_re_solved_with_a_clearance_margin_keeps_it(tmp_path) -> None:
+    """``--clearance`` with ``--warm-from``: each drop the source solved, from its own plan, with the
+    R-body at least the margin above the L-body's lowest point; the header records the margin."""
+    out = tmp_path / "margin.npz"
+    library = lib.build(out, drops=3, workers=1, jit=False, progress=False, clearance=4e-3, warm_from=DEFAULT_LIBRARY)
+    source = PlanLibrary.load(DEFAULT_LIBRARY)
+    assert sorted(library.rows["seed"]) == source.solved_seeds(among_first=3)  # only what the source solved
+    solved = np.isin(library.rows["status"], ["optimal", "feasible"])
+    assert solved.sum() >= 1 and np.all(library.rows["clearance"][solved] >= 4e-3 - 1e-9)
+    assert np.all(source.rows["clearance"][np.isin(source.rows["seed"], library.rows["seed"])] < 4e-3)
+    assert library.header["ocp"]["terminal"]["clearance"] == 4e-3
+    with pytest.raises(LibraryError, match="other OCP settings"):  # resumed without the margin
+        lib.build(out, drops=3, workers=1, jit=False, progress=False, warm_from=DEFAULT_LIBRARY)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--clearance", "-0.001"], r"clearance must be in \[0, 0\.02\) m, got -0\.001"),
+        (["--clearance", "0.004", "--env", "TwinBody-Goal-v0"], r"clearance applies to a face target's drops"),
+    ],
+)
+def test_the_build_refuses_a_bad_clearance(tmp_path, argv: list[str], message: str, capsys) -> None:
+    out = tmp_path / "plans.npz"
+    assert lib.main(["build", *argv, "--out", str(out), "--drops", "2", "--workers", "1", "--no-progress"]) == 2
+    assert re.search(message, capsys.readouterr().out) and not out.exists()
 
 
 def test_the_build_refuses_a_library_of_other_parameters(tmp_path) -> None:

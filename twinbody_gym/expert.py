@@ -346,12 +346,12 @@ class ExpertPolicy:
 _EXPERTS: dict[tuple, ExpertPolicy] = {}
 
 
-def process_expert(env: Any, jit: bool, library: str = "default") -> ExpertPolicy:
+def process_expert(env: Any, jit: bool, library: str = "default", terminal: TerminalSet | None = None) -> ExpertPolicy:
     """This process's expert for ``env``'s physics and control period, with the plan ``library``
-    (a path, or the default library where it fits): built once per worker process and reused, so
-    its compiled NLPs are too."""
+    (a path, or the default library where it fits) and ``terminal`` set (default: per target):
+    built once per worker process and reused, so its compiled NLPs are too."""
     base = env.unwrapped
-    key = (env.spec.id if env.spec is not None else None, base.params, base.dt, jit, library)
+    key = (env.spec.id if env.spec is not None else None, base.params, base.dt, jit, library, terminal)
     if key not in _EXPERTS:
-        _EXPERTS[key] = ExpertPolicy.for_env(env, jit=jit, library=library)
+        _EXPERTS[key] = ExpertPolicy.for_env(env, jit=jit, library=library, terminal=terminal)
     return _EXPERTS[key]

@@ -6,6 +6,9 @@ Build or extend one (all cores, progress bar, resumable)::
     python -m twinbody_gym.library build --env TwinBody-Goal-v0 --drops 2000 \
         --out twinbody_gym/data/plans_TwinBody-Goal-v0.npz
     python -m twinbody_gym.library build --drops 3000 --out big.npz --backend ray --address auto
+    python -m twinbody_gym.library build --from shipped --drops 5000 --out runs/library/plans_5000.npz
+    python -m twinbody_gym.library build --warm-from shipped --clearance 0.004 --drops 3000 \
+        --out runs/library/plans_c4mm.npz   # the shipped library's solved drops with a 4 mm margin
     python -m twinbody_gym.library info twinbody_gym/data/plans_TwinBody-v0.npz
 """
 
@@ -14,34 +17,74 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import math
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.library.format import LibraryError, PlanRecord, same
-from twinbody_gym.library.plans import DEFAULT_LIBRARIES, DEFAULT_LIBRARY, SOLVED, PlanLibrary
-from twinbody_gym.ocp import LandingOCP
+from twinbody_gym.library.plans import DEFAULT_LIBRARIES, DEFAULT_LIBRARY, SOLVED, PlanLibrary, shipped_library
+from twinbody_gym.ocp import STAGES, LandingOCP, TerminalSet
 from twinbody_gym.parallel import Backend, BackendError, ProcessBackend, add_backend_arguments, backend_from_args
 from twinbody_gym.seeds import LIBRARY_SEED_BASE
 
 _WORKER: dict[str, Any] = {}
+#: A terminal clearance from this (m) up is no margin but a different posture (the bodies are 8 mm thick).
+CLEARANCE_MAX = 0.02
 
 
-def solve_seeds(env_id: str, out: str, batch_start: int, jit: bool, seeds: list[int]) -> list[PlanRecord]:
-    """Solve drops in a worker, warm-started from the library's batches before ``batch_start``.
-    Each worker builds its env and solver once (compiling the NLP is paid once per worker)."""
+@dataclass(frozen=True)
+class BuildSolver:
+    """How a build solves its drops, the same in every worker.
+
+    Attributes:
+        jit: compile the dynamics (66 s per worker, then each solve about 5x faster).
+        clearance: the terminal set's R-body clearance (m, :class:`~twinbody_gym.ocp.TerminalSet`)
+            where it is not the default: a margin for learners, which land within a few millimetres
+            of their labels' plans. The ``relaxed`` stage, which would undercut it, is left out.
+        warm_from: a library whose plans start every drop instead of the build's earlier batches,
+            and only them (the ``library`` stage alone, no cascade): a library re-solved with a new
+            clearance starts each drop from its own old plan, and a drop that does not converge from
+            there is recorded unsolved rather than searched for seconds.
+    """
+
+    jit: bool = True
+    clearance: float | None = None
+    warm_from: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.clearance is not None and not (math.isfinite(self.clearance) and 0 <= self.clearance < CLEARANCE_MAX):
+            raise ValueError(f"clearance must be in [0, {CLEARANCE_MAX}) m, got {self.clearance!r}")
+
+    def ocp(self, base: Any) -> LandingOCP:
+        """The solver of the (unwrapped) env ``base``'s drops."""
+        if self.clearance is None and self.warm_from is None:
+            return LandingOCP(base.params, control_period=base.dt, jit=self.jit)
+        stages = ("library",) if self.warm_from is not None else tuple(s for s in STAGES if s != "relaxed")
+        terminal = None if self.clearance is None else TerminalSet(clearance=self.clearance)
+        return LandingOCP(base.params, control_period=base.dt, terminal=terminal, stages=stages, jit=self.jit)
+
+
+def solve_seeds(env_id: str, out: str, batch_start: int, solver: BuildSolver, seeds: list[int]) -> list[PlanRecord]:
+    """Solve drops in a worker, warm-started from the library's batches before ``batch_start`` (or
+    from ``solver.warm_from``). Each worker builds its env and solver once (compiling the NLP is paid
+    once per worker)."""
     import gymnasium as gym
 
     import twinbody_gym  # noqa: F401  (registers the envs)
 
-    if _WORKER.get("env_id") != env_id:
+    if _WORKER.get("key") != (env_id, solver):
         env = gym.make(env_id)
-        base = env.unwrapped
-        _WORKER.update(env_id=env_id, env=env, ocp=LandingOCP(base.params, control_period=base.dt, jit=jit))
+        ocp = solver.ocp(env.unwrapped)
+        if solver.warm_from is not None:
+            ocp.library = PlanLibrary.load(solver.warm_from)
+        _WORKER.clear()
+        _WORKER.update(key=(env_id, solver), env=env, ocp=ocp)
     env, ocp = _WORKER["env"], _WORKER["ocp"]
-    if _WORKER.get("batch") != (out, batch_start):
+    if solver.warm_from is None and _WORKER.get("batch") != (out, batch_start):
         path = Path(out)
         ocp.library = PlanLibrary.load(path).before(batch_start) if path.exists() else None
         _WORKER["batch"] = (out, batch_start)
@@ -94,8 +137,19 @@ def build(
     jit: bool = True,
     progress: bool = True,
     backend: Backend | None = None,
+    start_from: Path | None = None,
+    clearance: float | None = None,
+    warm_from: Path | None = None,
 ) -> PlanLibrary:
     """Build or extend the library at ``out`` to the drops ``LIBRARY_SEED_BASE + [0, drops)``.
+
+    ``start_from``: a library of the same env and OCP settings (the shipped one, say) that a new
+    ``out`` starts as, so that only the drops it lacks are solved; ``start_from`` itself is not
+    written. Ignored once ``out`` exists (a resumed build goes on from ``out``).
+
+    ``clearance`` and ``warm_from``: see :class:`BuildSolver`. With ``warm_from``, only the drops it
+    holds solved are solved (a margin on the terminal set only shrinks it: a drop not solved
+    without the margin is not tried with it).
 
     Drops are solved in batches of ``batch`` seeds; every drop of a batch starts from the library
     of the earlier batches (so the result depends neither on the number of workers nor on the
@@ -114,8 +168,12 @@ def build(
 
     env = gym.make(env_id)
     base = env.unwrapped
-    ocp = LandingOCP(base.params, control_period=base.dt)
-    header = PlanLibrary.header_for(ocp, env_id, single_target(base))
+    solver = BuildSolver(jit, clearance, None if warm_from is None else str(Path(warm_from).resolve()))
+    if clearance is not None and single_target(base) is None:
+        raise LibraryError(f"clearance applies to a face target's drops; {env_id}'s drops have their own goals")
+    header = PlanLibrary.header_for(solver.ocp(base), env_id, single_target(base))
+    if start_from is not None and not out.exists():
+        PlanLibrary.load(start_from, base.params, base.dt, single_target(base)).save(out)
     if out.exists():
         library = PlanLibrary.load(out, base.params, base.dt, single_target(base))
         if not same(library.header["ocp"], header["ocp"]) or library.header["env_id"] != env_id:
@@ -127,6 +185,10 @@ def build(
     library.add([e for e in read_journal(journal) if int(e.seed) not in known])
     done = set(library.rows["seed"].tolist())
     seeds = [LIBRARY_SEED_BASE + i for i in range(drops)]
+    if warm_from is not None:
+        source = PlanLibrary.load(warm_from, base.params, base.dt, single_target(base))
+        solved_before = set(source.solved_seeds())
+        seeds = [s for s in seeds if s in solved_before]
     todo = [s for s in seeds if s not in done]
     if backend is None:
         backend = ProcessBackend(workers, len(todo))
@@ -141,7 +203,7 @@ def build(
             if len(library):
                 library.save(out)  # the earlier batches, which this batch's workers start from
             journal.unlink(missing_ok=True)
-            work = functools.partial(solve_seeds, env_id, str(out.resolve()), batch_start, jit)
+            work = functools.partial(solve_seeds, env_id, str(out.resolve()), batch_start, solver)
             new: list[PlanRecord] = []
             try:
                 # One drop per task, journalled at once: an interruption loses only the drops being solved.
@@ -167,7 +229,19 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--out", type=Path, default=None, help="default: the shipped library of --env")
     b.add_argument("--drops", type=int, default=3000, help="library size to reach (default 3000)")
     b.add_argument("--env", default=ENV_ID)
+    b.add_argument(
+        "--from", dest="start_from", default=None, metavar="LIBRARY",
+        help="a new --out starts as a copy of this library ('shipped': the env's shipped one); its drops are not solved again",
+    )  # fmt: skip
     b.add_argument("--batch", type=int, default=200, help="drops per batch (later batches start from earlier ones)")
+    b.add_argument(
+        "--clearance", type=float, default=None, metavar="M",
+        help=f"the terminal set's R-body clearance in metres (default {TerminalSet().clearance:g}): a margin for learners",
+    )  # fmt: skip
+    b.add_argument(
+        "--warm-from", type=Path, default=None, metavar="LIBRARY",
+        help="start every drop from this library's plans ('shipped': the env's shipped one) and solve only the drops it solved",
+    )  # fmt: skip
     b.add_argument("--no-jit", dest="jit", action="store_false")
     b.add_argument("--no-progress", dest="progress", action="store_false")
     add_backend_arguments(b)
@@ -181,14 +255,20 @@ def main(argv: list[str] | None = None) -> int:
             if args.out is None:
                 args.out = DEFAULT_LIBRARIES.get(args.env, DEFAULT_LIBRARY.with_name(f"plans_{args.env}.npz"))
             start = time.time()
+            start_from = args.start_from
+            if start_from == "shipped":
+                start_from = shipped_library(args.env)
+            warm_from = shipped_library(args.env) if str(args.warm_from) == "shipped" else args.warm_from
             backend = backend_from_args(args, items=args.drops)
             library = build(args.out, args.drops, args.env, batch=args.batch, jit=args.jit,
-                            progress=args.progress, backend=backend)  # fmt: skip
+                            progress=args.progress, backend=backend,
+                            start_from=None if start_from is None else Path(start_from),
+                            clearance=args.clearance, warm_from=warm_from)  # fmt: skip
             print(f"{args.out}: {len(library)} drops ({time.time() - start:.0f} s this run)")
         else:
             library = PlanLibrary.load(args.path)
         print(json.dumps(library.summary(), indent=1))
-    except (LibraryError, BackendError) as err:
+    except (LibraryError, BackendError, ValueError) as err:
         print(f"error: {err}")
         return 2
     return 0

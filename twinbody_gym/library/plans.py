@@ -259,6 +259,13 @@ class PlanLibrary:
     def __len__(self) -> int:
         return len(self.rows["seed"])
 
+    @property
+    def terminal(self) -> TerminalSet | None:
+        """The terminal set its drops were solved for (``None``: each goal's default set, a library
+        of many goals). An expert that flies its plans without solving again must have the same."""
+        recorded = self.header["ocp"].get("terminal")
+        return None if recorded is None else TerminalSet(**recorded)
+
     # ------------------------------------------------------------------ entries
     def solved_seeds(self, among_first: int | None = None) -> list[int]:
         """Seeds of the solved drops (:data:`SOLVED`), in seed order; with ``among_first``, only
