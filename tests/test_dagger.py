@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 import torch as th
 
-from agents import dagger
+from agents import dagger, demonstrations
 from agents.bc import PRETRAINED_BC, BCPolicy
 from agents.dagger import DAggerConfig, DAggerError, DAggerPolicy, DAggerRun, features
 from agents.registry import POLICIES, for_observation
+from agents.sac import SACConfig
 from agents.shipped import PRETRAINED_GOAL_DAGGER
 from twinbody_gym import posture
 from twinbody_gym.expert import ExpertPolicy
@@ -140,6 +141,9 @@ def test_the_labeller_of_a_margin_library_flies_its_stored_plans(tmp_path: Path)
     tau_max = ExpertPolicy().params.tau_max
     np.testing.assert_allclose(flight["label"][0], library.rows["tau"][row, 0] / tau_max, atol=1e-6)
     assert flight["success"]
+    # SAC's demonstrations from the same library are its stored plans too, not new solves.
+    demos = demonstrations.collect(SACConfig(demo_library=str(out), demo_drops=3), progress=False, workers=1)
+    np.testing.assert_allclose(demos["action"][0], library.rows["tau"][row, 0] / tau_max, atol=1e-6)
 
 
 @pytest.mark.parametrize(
