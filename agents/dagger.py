@@ -73,9 +73,9 @@ from agents.shipped import PRETRAINED_DAGGER  # noqa: F401  (re-exported)
 from twinbody_gym.expert import process_expert
 from twinbody_gym.ids import ENV_ID, GOAL_ENV_ID
 from twinbody_gym.library import LIBRARY_SEED_BASE, LibraryError, PlanLibrary, shipped_library
-from twinbody_gym.library.build import CLEARANCE_MAX, build
+from twinbody_gym.library.build import build, check_clearance
 from twinbody_gym.observation import Obs
-from twinbody_gym.ocp import JIT_MIN_SOLVES, TerminalSet
+from twinbody_gym.ocp import JIT_MIN_SOLVES
 from twinbody_gym.parallel import map_chunks
 from twinbody_gym.rollout import episode
 from twinbody_gym.seeds import VALIDATION_SEED
@@ -201,10 +201,11 @@ class DAggerConfig:
     def __post_init__(self) -> None:
         if self.clearance == "auto":
             self.clearance = None if self.env_id == GOAL_ENV_ID else LABEL_CLEARANCE
-        if self.clearance is not None and not (
-            isinstance(self.clearance, (int, float)) and 0 <= self.clearance < CLEARANCE_MAX
-        ):
-            raise DAggerError(f"clearance must be None or in [0, {CLEARANCE_MAX}) m, got {self.clearance!r}")
+        if self.clearance is not None:
+            try:
+                check_clearance(self.clearance)
+            except ValueError as err:
+                raise DAggerError(f"{err} (or None: the library's own plans)") from None
         for name in ("rounds", "epochs", "batch_size", "eval_episodes", "torch_threads"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -275,9 +276,7 @@ def fly(
     expert's label at each, who flew each step, the deviation from the plan and the landing."""
     th.set_num_threads(1)
     env = make_flat(env_id)
-    # The labeller is the expert that solved the library (its terminal set: a clearance margin, say),
-    # so that it flies the stored plans rather than solving them again for another set.
-    expert = process_expert(env, jit=False, library=library, terminal=_terminal_of(library))
+    expert = process_expert(env, jit=False, library=library)  # the library's terminal set: its stored plans
     learner = None
     if model is not None:
         key = f"{model}@{Path(model).stat().st_mtime_ns}"
@@ -292,11 +291,6 @@ def fly(
         last = episode(env, flier, seed)[-1]
         out.append({**{k: np.asarray(v) for k, v in flier.steps.items()}, "success": bool(last.info["is_success"])})
     return out
-
-
-@functools.lru_cache(maxsize=4)
-def _terminal_of(library: str) -> TerminalSet | None:
-    return PlanLibrary.load(library).terminal
 
 
 class _Mixture:
@@ -360,22 +354,22 @@ class DAggerRun:
         #: The library whose plans the labels track: the config's, or its re-solve with the margin.
         self.library = config.library_path()
         if config.clearance is not None:
-            self.library = self._labels_library()
-            solved = set(PlanLibrary.load(self.library).solved_seeds())
+            self.library = self.dir / LABELS_LIBRARY_FILE
+            solved = set(self._build_labels_library().solved_seeds())
             self.seeds = [s for s in self.seeds if s in solved]
 
-    def _labels_library(self) -> Path:
-        """The run's library of the training drops re-solved with the margin (built once, resumable:
-        an interrupted build goes on where it stopped)."""
-        cfg, out = self.config, self.dir / LABELS_LIBRARY_FILE
+    def _build_labels_library(self) -> PlanLibrary:
+        """The run's library of the training drops re-solved with the margin, at :attr:`library`
+        (built once, resumable: an interrupted build goes on where it stopped)."""
+        cfg = self.config
         try:
-            build(
-                out, self.seeds[-1] - LIBRARY_SEED_BASE + 1, cfg.env_id, workers=cfg.workers, progress=self.progress,
-                clearance=cfg.clearance, warm_from=cfg.library_path(), jit=len(self.seeds) >= JIT_MIN_SOLVES,
+            return build(
+                self.library, self.seeds[-1] - LIBRARY_SEED_BASE + 1, cfg.env_id, workers=cfg.workers,
+                progress=self.progress, clearance=cfg.clearance, warm_from=cfg.library_path(),
+                jit=len(self.seeds) >= JIT_MIN_SOLVES,
             )  # fmt: skip
         except LibraryError as err:
             raise DAggerError(str(err)) from None
-        return out
 
     def round_file(self, i: int) -> Path:
         return self.dir / "rounds" / f"round_{i}.npz"

@@ -63,10 +63,7 @@ def _expert_episodes(config: SACConfig, jit: bool, library: str, seeds: list[int
     per-step lists per drop."""
     config = dataclasses.replace(config, env_id=demo_env_id(config))
     env = make_training_env(config, residual=False)  # the expert's own actions, whatever the learner's
-    # A library's stored plans are flown by the expert of its terminal set (a clearance margin, say):
-    # another set would solve every drop again instead.
-    terminal = None if library == "default" else PlanLibrary.load(library).terminal
-    expert = process_expert(env, jit, library, terminal=terminal)
+    expert = process_expert(env, jit, library)
     episodes = []
     for seed in seeds:
         data: dict[str, list] = {k: [] for k in _FIELDS}

@@ -346,12 +346,16 @@ class ExpertPolicy:
 _EXPERTS: dict[tuple, ExpertPolicy] = {}
 
 
-def process_expert(env: Any, jit: bool, library: str = "default", terminal: TerminalSet | None = None) -> ExpertPolicy:
+def process_expert(env: Any, jit: bool, library: str = "default") -> ExpertPolicy:
     """This process's expert for ``env``'s physics and control period, with the plan ``library``
-    (a path, or the default library where it fits) and ``terminal`` set (default: per target):
-    built once per worker process and reused, so its compiled NLPs are too."""
+    (a path, or the default library where it fits): built once per worker process and reused, so
+    its compiled NLPs are too. An expert given a library file has its terminal set
+    (:attr:`PlanLibrary.terminal`: a clearance margin, say), so that it flies the library's stored
+    plans rather than solving them again for another set."""
     base = env.unwrapped
-    key = (env.spec.id if env.spec is not None else None, base.params, base.dt, jit, library, terminal)
+    key = (env.spec.id if env.spec is not None else None, base.params, base.dt, jit, library)
     if key not in _EXPERTS:
-        _EXPERTS[key] = ExpertPolicy.for_env(env, jit=jit, library=library, terminal=terminal)
+        plans = library if library == "default" else PlanLibrary.load(library)
+        terminal = None if library == "default" else plans.terminal
+        _EXPERTS[key] = ExpertPolicy.for_env(env, jit=jit, library=plans, terminal=terminal)
     return _EXPERTS[key]

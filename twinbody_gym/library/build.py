@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import math
 import os
 import time
 from dataclasses import dataclass
@@ -34,6 +33,12 @@ from twinbody_gym.seeds import LIBRARY_SEED_BASE
 _WORKER: dict[str, Any] = {}
 #: A terminal clearance from this (m) up is no margin but a different posture (the bodies are 8 mm thick).
 CLEARANCE_MAX = 0.02
+
+
+def check_clearance(clearance: float) -> None:
+    """Raise ``ValueError`` naming ``clearance`` unless it is a terminal clearance in [0, CLEARANCE_MAX) m."""
+    if not (isinstance(clearance, (int, float)) and 0 <= clearance < CLEARANCE_MAX):
+        raise ValueError(f"clearance must be in [0, {CLEARANCE_MAX}) m, got {clearance!r}")
 
 
 @dataclass(frozen=True)
@@ -56,8 +61,8 @@ class BuildSolver:
     warm_from: str | None = None
 
     def __post_init__(self) -> None:
-        if self.clearance is not None and not (math.isfinite(self.clearance) and 0 <= self.clearance < CLEARANCE_MAX):
-            raise ValueError(f"clearance must be in [0, {CLEARANCE_MAX}) m, got {self.clearance!r}")
+        if self.clearance is not None:
+            check_clearance(self.clearance)
 
     def ocp(self, base: Any) -> LandingOCP:
         """The solver of the (unwrapped) env ``base``'s drops."""
