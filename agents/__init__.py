@@ -7,7 +7,8 @@
   :data:`agents.sac.PRETRAINED_MODEL`;
 * behaviour cloning on the expert's Minari dataset: :mod:`agents.dataset`, :mod:`agents.bc`;
 * DAgger with the expert as the labeller on the plan library's drops: :mod:`agents.dagger`, the
-  shipped policy at :data:`agents.dagger.PRETRAINED_DAGGER`;
+  ensemble of its seeds in :mod:`agents.ensemble`, the shipped policy at
+  :data:`agents.dagger.PRETRAINED_DAGGER`;
 * SAC as a residual on an imitation policy (``SACConfig.residual_of``): :mod:`agents.residual`;
 * the optimal-control expert they are measured against ships with the package itself:
   :class:`twinbody_gym.expert.ExpertPolicy`.

@@ -35,16 +35,78 @@ def mlp(sizes: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers[:-1])  # no activation after the last layer: tanh is applied in forward
 
 
-class BCPolicy(nn.Module):
-    """The cloned policy, with stable-baselines3's ``predict`` call.
+class TorchPolicy(nn.Module):
+    """A policy in a small ``torch.save`` file, with stable-baselines3's ``predict`` call.
+
+    A subclass says what its file holds (:meth:`payload`, :meth:`from_payload`); the file records
+    the subclass's :attr:`KIND`, and :meth:`load` builds the class that kind names.
+    """
+
+    #: What the saved file says the policy is; :meth:`load` refuses a file of another kind.
+    KIND = ""
+    #: The policy's name in messages.
+    LABEL = ""
+    meta: dict[str, Any]
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        obs = th.as_tensor(np.asarray(observation, dtype=np.float32))
+        with th.no_grad():
+            action = self(obs.reshape(-1, obs.shape[-1])).numpy()
+        return (action if np.ndim(observation) > 1 else action[0]), state
+
+    def payload(self) -> dict[str, Any]:
+        """What the file holds besides ``meta``."""
+        raise NotImplementedError
+
+    @classmethod
+    def from_payload(cls, payload: dict[str, Any]) -> TorchPolicy:
+        """The policy of a file's payload (``KeyError``, ``RuntimeError`` if it is not one)."""
+        raise NotImplementedError
+
+    def save(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        payload = {**self.payload(), "meta": {**self.meta, "kind": self.KIND}}
+        tmp = path.with_name(path.name + ".tmp")
+        th.save(payload, tmp)
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: str | Path, kinds: tuple[type[TorchPolicy], ...] | None = None) -> TorchPolicy:
+        """A saved policy; ValueError (one line) if the file is missing, not one, or of another kind.
+
+        ``kinds``: the classes the file may hold, the one its recorded kind names is built
+        (default: this class only).
+        """
+        path = Path(path)
+        name = cls.LABEL
+        try:
+            payload = th.load(path, map_location="cpu", weights_only=True)
+            meta = payload["meta"]
+        except FileNotFoundError:
+            raise ValueError(f"{name} model {path} does not exist") from None
+        except Exception as err:  # a torch/pickle error of any kind: not a model of ours
+            raise ValueError(f"{name} model {path} is unreadable: {type(err).__name__}: {err}") from None
+        kind = meta.get("kind", "bc")  # files of 0.4.0-0.5.0 are BC models and say nothing
+        chosen = next((k for k in kinds or (cls,) if k.KIND == kind), None)
+        if chosen is None:
+            if kinds is None:
+                raise ValueError(f"{path} holds a {kind} model, not a {cls.KIND} one")
+            raise ValueError(f"{path} holds neither a {' nor a '.join(k.LABEL for k in kinds)} model")
+        try:
+            policy = chosen.from_payload(payload)
+        except Exception as err:
+            raise ValueError(f"{name} model {path} is unreadable: {type(err).__name__}: {err}") from None
+        return policy.eval()
+
+
+class BCPolicy(TorchPolicy):
+    """The cloned policy: an MLP on the normalised observation.
 
     ``obs_mean, obs_std`` normalise the network's input (here the observation itself; subclasses
     such as :class:`agents.dagger.DAggerPolicy` feed it features of the observation instead).
     """
 
-    #: What the saved file says the policy is; :meth:`load` refuses a file of another kind.
     KIND = "bc"
-    #: The policy's name in messages.
     LABEL = "BC"
 
     def __init__(self, obs_mean: np.ndarray, obs_std: np.ndarray, hidden: list[int], meta: dict[str, Any]) -> None:
@@ -58,48 +120,15 @@ class BCPolicy(nn.Module):
     def forward(self, obs: th.Tensor) -> th.Tensor:
         return th.tanh(self.net((obs - self.obs_mean) / self.obs_std))
 
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        obs = th.as_tensor(np.asarray(observation, dtype=np.float32))
-        with th.no_grad():
-            action = self(obs.reshape(-1, obs.shape[-1])).numpy()
-        return (action if np.ndim(observation) > 1 else action[0]), state
-
-    def save(self, path: Path) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        state = {k: v for k, v in self.state_dict().items()}
-        payload = {"state_dict": state, "hidden": self.hidden, "meta": {**self.meta, "kind": self.KIND}}
-        tmp = path.with_name(path.name + ".tmp")
-        th.save(payload, tmp)
-        tmp.replace(path)
+    def payload(self) -> dict[str, Any]:
+        return {"state_dict": dict(self.state_dict()), "hidden": self.hidden}
 
     @classmethod
-    def load(cls, path: str | Path, kinds: tuple[type[BCPolicy], ...] | None = None) -> BCPolicy:
-        """A saved policy; ValueError (one line) if the file is missing, not one, or of another kind.
-
-        ``kinds``: the classes the file may hold, the one its recorded kind names is built
-        (default: this class only).
-        """
-        path = Path(path)
-        name = cls.LABEL
-        try:
-            payload = th.load(path, map_location="cpu", weights_only=True)
-            state, meta = payload["state_dict"], payload["meta"]
-        except FileNotFoundError:
-            raise ValueError(f"{name} model {path} does not exist") from None
-        except Exception as err:  # a torch/pickle error of any kind: not a model of ours
-            raise ValueError(f"{name} model {path} is unreadable: {type(err).__name__}: {err}") from None
-        kind = meta.get("kind", "bc")  # files of 0.4.0-0.5.0 are BC models and say nothing
-        chosen = next((k for k in kinds or (cls,) if k.KIND == kind), None)
-        if chosen is None:
-            if kinds is None:
-                raise ValueError(f"{path} holds a {kind} model, not a {cls.KIND} one")
-            raise ValueError(f"{path} holds neither a {' nor a '.join(k.LABEL for k in kinds)} model")
-        try:
-            policy = chosen(state["obs_mean"].numpy(), state["obs_std"].numpy(), payload["hidden"], meta)
-            policy.load_state_dict(state)
-        except Exception as err:
-            raise ValueError(f"{name} model {path} is unreadable: {type(err).__name__}: {err}") from None
-        return policy.eval()
+    def from_payload(cls, payload: dict[str, Any]) -> BCPolicy:
+        state = payload["state_dict"]
+        policy = cls(state["obs_mean"].numpy(), state["obs_std"].numpy(), payload["hidden"], payload["meta"])
+        policy.load_state_dict(state)
+        return policy
 
 
 def fit(

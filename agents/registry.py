@@ -95,11 +95,11 @@ def load_sac(env: gym.Env | None, path: Path | None, drops: int = 1) -> Any:
 def _imitation(kind: str) -> Callable[[gym.Env | None, Path | None, int], Any]:
     def load(env: gym.Env | None, path: Path | None, drops: int = 1) -> Any:
         from agents.bc import BCPolicy  # torch: only when an imitation policy is asked for
-        from agents.dagger import DAggerPolicy
+        from agents.ensemble import load_dagger
 
-        cls = {"bc": BCPolicy, "dagger": DAggerPolicy}[kind]
+        loader = {"bc": BCPolicy.load, "dagger": load_dagger}[kind]
         try:
-            return cls.load(POLICIES[kind].shipped_for(env) if path is None else path)
+            return loader(POLICIES[kind].shipped_for(env) if path is None else path)
         except ValueError as err:
             raise PolicyLoadError(str(err)) from None
 

@@ -21,17 +21,19 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.bc import BCPolicy
+from agents.bc import BCPolicy, TorchPolicy
 from agents.dagger import PRETRAINED_DAGGER, DAggerPolicy
+from agents.ensemble import DAGGER_KINDS
 
 #: ``SACConfig.residual_of`` names for the shipped imitation policies.
 SHIPPED = {"dagger": PRETRAINED_DAGGER}
 
 
-def load_imitation(name: str) -> BCPolicy:
+def load_imitation(name: str) -> TorchPolicy:
     """The imitation policy ``name``: ``"dagger"`` (the shipped one) or the path of a BC or DAgger
-    ``.pt`` file (which kind, the file says); ``ValueError`` naming the file if it is neither."""
-    return DAggerPolicy.load(SHIPPED.get(name, Path(name)), kinds=(DAggerPolicy, BCPolicy))
+    ``.pt`` file, one network or an ensemble (which kind, the file says); ``ValueError`` naming the
+    file if it is none of them."""
+    return DAggerPolicy.load(SHIPPED.get(name, Path(name)), kinds=(*DAGGER_KINDS, BCPolicy))
 
 
 class ResidualAction(gym.Wrapper):

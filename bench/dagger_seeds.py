@@ -30,6 +30,7 @@ import numpy as np
 
 import evaluate
 from agents.dagger import BEST_FILE, DAggerConfig, DAggerPolicy, DAggerRun
+from agents.ensemble import from_sources
 from agents.evaluation import run_policy
 from agents.registry import POLICIES, for_observation
 from twinbody_gym.goals import GOAL_KINDS
@@ -48,6 +49,7 @@ def main() -> None:
     parser.add_argument("--expert-report", type=Path, default=None, help="default: docs/report/ report of the env")
     parser.add_argument("--epochs", type=int, default=DAggerConfig().epochs, help="the recipe's passes of round 0")
     parser.add_argument("--no-clearance", action="store_true", help="labels on the library's own plans (0.10.0)")
+    parser.add_argument("--library", default="default", help="plan library of the training drops (default: shipped)")
     parser.add_argument("--workers", type=int, default=None, help="rollout processes of a run that trains")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
@@ -62,7 +64,9 @@ def main() -> None:
     runs = []
     for seed in (int(s) for s in args.seeds.split(",")):
         margin = {"clearance": None} if args.no_clearance else {}
-        config = DAggerConfig(env_id=args.env, seed=seed, epochs=args.epochs, workers=args.workers, **margin)
+        config = DAggerConfig(
+            env_id=args.env, library=args.library, seed=seed, epochs=args.epochs, workers=args.workers, **margin
+        )
         run = DAggerRun(config, args.runs / f"seed{seed}", progress=False)
         run.run()
         policy = DAggerPolicy.load(run.dir / BEST_FILE)
@@ -84,6 +88,7 @@ def main() -> None:
         runs.append(
             {
                 "seed": seed,
+                "drops": len(run.seeds),
                 "best_round": run.best_round(),
                 "validation_success": [r["validation_success"] for r in run.log],
                 "report_success": len(landed) / len(drops),
@@ -103,10 +108,25 @@ def main() -> None:
         )
     success = np.array([r["report_success"] for r in runs])
     expert_landed = int(sum(expert.values()))
+    ensemble = None
+    if len(runs) > 1:  # the seeds' best policies as one (agents.ensemble), on the same drops
+        policy = from_sources([args.runs / f"seed{r['seed']}" for r in runs])
+        flown = run_policy(env, policy, drops, "ensemble", progress=False)
+        validated = run_policy(env, policy, run.validation_seeds(), "ensemble validation", progress=False)
+        ensemble = {
+            "members": [r["seed"] for r in runs],
+            "validation_success": float(np.mean([r.success for r in validated])),
+            "report_success": float(np.mean([r.success for r in flown])),
+            "report_landed": sum(r.success for r in flown),
+            "landed_not_by_expert": sum(r.success and not expert[r.seed] for r in flown),
+        }
+        print(f"ensemble of the {len(runs)} seeds: validation {ensemble['validation_success']:.0%}, report drops "
+              f"landed {ensemble['report_landed']}/{len(drops)}", flush=True)  # fmt: skip
     summary = {
         "env": args.env,
         "epochs": args.epochs,
         "clearance": config.clearance,
+        "library": args.library,
         "episodes": len(drops),
         "expert_landed": expert_landed,
         "report_success_mean": float(success.mean()),
@@ -114,6 +134,7 @@ def main() -> None:
         "report_success_min": float(success.min()),
         "report_success_max": float(success.max()),
         "runs": runs,
+        "ensemble": ensemble,
     }
     print(
         f"DAgger on {len(drops)} report drops over {len(runs)} seeds: {success.mean():.1%} mean "

@@ -11,6 +11,8 @@ drops come from an ``evaluate.py --json`` report (default ``docs/report/report.j
     python bench/data_scaling.py --json bench/results/data_scaling.json --plot docs/data_scaling.png   # 500, 1000, all
     python bench/data_scaling.py --epochs 20 --no-clearance ...   # the recipe of 0.6.0-0.7.0, which made the committed curve
     python bench/data_scaling.py --library runs/library/plans_TwinBody-v0_4000.npz --sizes all --json ... --plot ...
+    python bench/data_scaling.py --epochs 20 --no-clearance --json bench/results/data_scaling.json --plot docs/data_scaling.png \
+        --spread bench/results/dagger_seeds.json bench/results/dagger_seeds_4000.json   # the margin recipe's seeds beside it
 
 The last line is the learned-to-expert landing ratio at the largest size.
 """
@@ -60,6 +62,10 @@ def main() -> None:
     parser.add_argument("--plot", type=Path, default=None)
     parser.add_argument("--no-clearance", action="store_true", help="labels on the library's own plans (0.10.0)")
     parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument(
+        "--spread", type=Path, nargs="*", default=[], metavar="JSON",
+        help="bench/dagger_seeds.py results to draw beside the curve: each a point at its training drops",
+    )  # fmt: skip
     args = parser.parse_args()
     seeds = list(range(args.episodes))
     expert = expert_successes(None if args.run_expert else args.expert_report, seeds)
@@ -109,6 +115,16 @@ def main() -> None:
         x = [p["drops"] for p in ordered]
         ax.plot(x, [100 * p["report_success"] for p in ordered], "o-", label="DAgger (best round)")
         ax.plot(x, [100 * p["cloning_report_success"] for p in ordered], "s--", label="cloning (round 0)")
+        spreads = [json.loads(f.read_text()) for f in args.spread]
+        if spreads:  # the seeds of one recipe at each size: their mean, and min to max
+            spreads.sort(key=lambda sp: sp["runs"][0]["drops"])
+            xs = [sp["runs"][0]["drops"] for sp in spreads]
+            mean = np.array([100 * sp["report_success_mean"] for sp in spreads])
+            low = mean - [100 * sp["report_success_min"] for sp in spreads]
+            high = [100 * sp["report_success_max"] for sp in spreads] - mean
+            margin = spreads[0]["clearance"]
+            label = f"DAgger, {'no' if margin is None else f'{margin * 1e3:g} mm'} margin ({len(spreads[0]['runs'])} seeds)"
+            ax.errorbar(xs, mean, yerr=[low, high], fmt="D-", capsize=3, label=label)
         ax.axhline(100 * np.mean(list(expert.values())), color="k", ls="--", label="expert")
         ax.set_xscale("log")
         ax.set_xlabel("solved training drops")

@@ -14,6 +14,7 @@ import torch as th
 from agents import dagger, demonstrations
 from agents.bc import PRETRAINED_BC, BCPolicy
 from agents.dagger import DAggerConfig, DAggerError, DAggerPolicy, DAggerRun, features
+from agents.ensemble import DAggerEnsemble, load_dagger
 from agents.registry import POLICIES, for_observation
 from agents.sac import SACConfig
 from agents.shipped import PRETRAINED_GOAL_DAGGER
@@ -183,17 +184,21 @@ def test_evaluate_reports_a_dagger_policy(tiny_run: DAggerRun, tmp_path: Path) -
 
 
 def test_the_shipped_dagger_policy_loads_and_acts() -> None:
-    policy = DAggerPolicy.load(dagger.PRETRAINED_DAGGER)
+    policy = load_dagger(dagger.PRETRAINED_DAGGER)
     env = gym.make("TwinBody-v0")
     obs, _ = env.reset(seed=0)
     action, _ = policy.predict(obs)
     assert env.action_space.contains(action.astype(np.float32))
-    config = DAggerConfig.from_dict(policy.meta["dagger"]["config"])
-    assert config.same_run(DAggerConfig(seed=config.seed))  # the default recipe, at some seed
-    # the seed of the measured spread whose best round validated best (bench/dagger_seeds.py)
-    spread = json.loads((Path(__file__).parent.parent / "bench" / "results" / "dagger_seeds.json").read_text())
-    best = max(spread["runs"], key=lambda r: max(r["validation_success"]))
-    assert config.seed == best["seed"] and policy.meta["dagger"]["validation_success"] == max(best["validation_success"])
+    # The ensemble of the seeds of the measured spread (bench/dagger_seeds.py), each the default
+    # recipe at its seed on the spread's library, each its run's best round.
+    spread = json.loads((Path(__file__).parent.parent / "bench" / "results" / "dagger_seeds_4000.json").read_text())
+    assert isinstance(policy, DAggerEnsemble)
+    configs = [DAggerConfig.from_dict(m.meta["dagger"]["config"]) for m in policy.members]
+    assert [c.seed for c in configs] == spread["ensemble"]["members"] == [r["seed"] for r in spread["runs"]]
+    for member, config, run in zip(policy.members, configs, spread["runs"], strict=True):
+        assert config.same_run(DAggerConfig(seed=config.seed, library=spread["library"]))
+        assert member.meta["dagger"]["validation_success"] == max(run["validation_success"])
+    assert policy.meta["validation_success"] == spread["ensemble"]["validation_success"]
 
 
 # ---------------------------------------------------------------------- goals
@@ -250,7 +255,7 @@ def test_the_goal_dagger_flies_the_table_i_envs_through_the_observation_layout(t
     obs, _ = gym.make("TwinBody-Case2-v0").reset()
     padded = np.r_[obs, 0.0, 0.0, 0.0]
     np.testing.assert_array_equal(flown.predict(obs)[0], policy.predict(padded)[0])
-    v0 = for_observation(DAggerPolicy.load(dagger.PRETRAINED_DAGGER), POLICIES["dagger"], make_flat(GOAL_ENV_ID))
+    v0 = for_observation(load_dagger(dagger.PRETRAINED_DAGGER), POLICIES["dagger"], make_flat(GOAL_ENV_ID))
     goal_obs, _ = make_flat(GOAL_ENV_ID).reset(seed=1)
     np.testing.assert_array_equal(v0.predict(goal_obs)[0], v0.policy.predict(goal_obs[: Obs.size])[0])
 

@@ -185,7 +185,7 @@ def test_train_errors_exit_2(tmp_path: Path, short_run: Path, capsys) -> None:
         (["--dagger-model", "missing/d.pt", "--policies", "dagger"], "DAgger model missing/d.pt does not exist"),
         (
             ["--dagger-model", "agents/pretrained/bc_TwinBody-v0.pt", "--policies", "dagger"],
-            "agents/pretrained/bc_TwinBody-v0.pt holds a bc model, not a dagger one",
+            "agents/pretrained/bc_TwinBody-v0.pt holds neither a DAgger nor a DAgger ensemble model",
         ),
     ],
 )

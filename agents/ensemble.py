@@ -1,0 +1,142 @@
+"""An ensemble of DAgger policies: the mean of their actions.
+
+Runs of the same recipe with other seeds (:mod:`bench.dagger_seeds`) land about as many drops, but
+not the same ones: each network errs its own way between the drops it was trained on. Their mean
+action averages those errors out (the ensemble of the three seeds of 0.11.0's recipe lands 68% of
+the validation drops, its members 60-66%; ``docs/results.md``). The members keep their own input
+normalisation; their weights are stacked so the ensemble flies as one batched network (one
+:func:`~agents.dagger.features` call, one batched matrix product per layer), about as fast as one.
+
+    python -m agents.ensemble runs/margin_seeds/seed0 runs/margin_seeds/seed1 runs/margin_seeds/seed2 \\
+        --out agents/pretrained/dagger_TwinBody-v0.pt --validate
+
+Each argument is a DAgger run folder (its ``best.pt``) or a DAgger ``.pt`` file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from torch import nn
+
+from agents.bc import TorchPolicy
+from agents.dagger import BEST_FILE, DAggerPolicy, features
+
+
+class DAggerEnsemble(TorchPolicy):
+    """``a = mean_k π_k(o)`` over DAgger policies ``π_k`` of one architecture and observation."""
+
+    KIND = "dagger_ensemble"
+    LABEL = "DAgger ensemble"
+
+    def __init__(self, members: list[DAggerPolicy], meta: dict[str, Any] | None = None) -> None:
+        super().__init__()
+        if len(members) < 2:
+            raise ValueError(f"an ensemble needs at least two members, got {len(members)}")
+        first = members[0]
+        for m in members[1:]:
+            if m.hidden != first.hidden or m.obs_size != first.obs_size:
+                raise ValueError(
+                    f"ensemble members differ: hidden {first.hidden} / {m.hidden}, "
+                    f"observations {first.obs_size} / {m.obs_size}"
+                )
+        self.members = nn.ModuleList(members)
+        self.hidden = list(first.hidden)
+        self.meta = {"env_id": first.meta.get("env_id"), **(meta or {})}
+        # The stacked weights, for flying only (not saved: the members are).
+        stack = {
+            "mean": th.stack([m.obs_mean for m in members])[:, None],
+            "std": th.stack([m.obs_std for m in members])[:, None],
+        }
+        linears = [[layer for layer in m.net if isinstance(layer, nn.Linear)] for m in members]
+        for j in range(len(linears[0])):
+            stack[f"w{j}"] = th.stack([ls[j].weight.detach().T for ls in linears])
+            stack[f"b{j}"] = th.stack([ls[j].bias.detach()[None] for ls in linears])
+        self.layers = len(linears[0])
+        for k, v in stack.items():
+            self.register_buffer(f"stacked_{k}", v.clone(), persistent=False)
+
+    @property
+    def obs_size(self) -> int:
+        return self.members[0].obs_size
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        z = (features(obs)[None] - self.stacked_mean) / self.stacked_std  # (members, n, features)
+        for j in range(self.layers):
+            z = th.baddbmm(getattr(self, f"stacked_b{j}"), z, getattr(self, f"stacked_w{j}"))
+            if j < self.layers - 1:
+                z = th.relu(z)
+        return th.tanh(z).mean(0)
+
+    def payload(self) -> dict[str, Any]:
+        return {"members": [{**m.payload(), "meta": m.meta} for m in self.members]}
+
+    @classmethod
+    def from_payload(cls, payload: dict[str, Any]) -> DAggerEnsemble:
+        members = [DAggerPolicy.from_payload(p) for p in payload["members"]]
+        return cls(members, {k: v for k, v in payload["meta"].items() if k != "kind"})
+
+
+#: What a DAgger policy file may hold: one network or an ensemble.
+DAGGER_KINDS: tuple[type[TorchPolicy], ...] = (DAggerPolicy, DAggerEnsemble)
+
+
+def load_dagger(path: str | Path) -> DAggerPolicy | DAggerEnsemble:
+    """The DAgger policy of ``path``, one network or an ensemble as the file says (``ValueError``
+    naming the file if it is neither)."""
+    return DAggerPolicy.load(path, kinds=DAGGER_KINDS)  # type: ignore[return-value]
+
+
+def member_file(source: str | Path) -> Path:
+    """A member's file: a run folder's ``best.pt``, or the ``.pt`` file itself."""
+    source = Path(source)
+    return source / BEST_FILE if source.is_dir() else source
+
+
+def from_sources(sources: list[str | Path]) -> DAggerEnsemble:
+    """The ensemble of the DAgger policies of ``sources`` (run folders or ``.pt`` files)."""
+    files = [member_file(s) for s in sources]
+    members = [DAggerPolicy.load(f) for f in files]
+    return DAggerEnsemble(members, {"sources": [str(f) for f in files]})
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sources", nargs="+", help="DAgger run folders (their best.pt) or .pt files")
+    parser.add_argument("--out", type=Path, required=True, help="the ensemble's file")
+    parser.add_argument(
+        "--validate", action="store_true",
+        help="fly the validation drops, each member and the ensemble, and record the landings in the file",
+    )  # fmt: skip
+    args = parser.parse_args(argv)
+    try:
+        ensemble = from_sources(args.sources)
+    except ValueError as err:
+        print(f"ensemble: error: {err}", file=sys.stderr)
+        return 2
+    if args.validate:
+        from agents.evaluation import run_policy
+        from twinbody_gym.seeds import VALIDATION_SEED
+        from twinbody_gym.wrappers import make_flat
+
+        th.set_num_threads(1)
+        env = make_flat(ensemble.meta["env_id"] or "TwinBody-v0")
+        seeds = [VALIDATION_SEED + k for k in range(100)]
+        landed = {}
+        for name, policy in [*zip(ensemble.meta["sources"], ensemble.members, strict=True), ("ensemble", ensemble)]:
+            landed[name] = float(np.mean([r.success for r in run_policy(env, policy, seeds, name, progress=False)]))
+            print(f"{name}: {landed[name]:.0%} of the {len(seeds)} validation drops")
+        ensemble.meta["validation_success"] = landed.pop("ensemble")
+        ensemble.meta["members_validation_success"] = list(landed.values())
+    ensemble.save(args.out)
+    print(f"saved {args.out} ({args.out.stat().st_size / 1e6:.1f} MB, {len(ensemble.members)} members)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
