@@ -2,12 +2,14 @@
 
 Runs of the same recipe with other seeds (:mod:`bench.dagger_seeds`) land about as many drops, but
 not the same ones: each network errs its own way between the drops it was trained on. Their mean
-action averages those errors out (the ensemble of the three seeds of 0.11.0's recipe lands 68% of
-the validation drops, its members 60-66%; ``docs/results.md``). The members keep their own input
+action averages those errors out (the shipped ensemble, three seeds on 2,801 training drops, lands
+69% of the validation drops, its members 63-66%, and 0.86 of the expert's landings on the report's
+drops against 0.80-0.84 for its members; ``docs/results.md``). The members keep their own input
 normalisation; their weights are stacked so the ensemble flies as one batched network (one
-:func:`~agents.dagger.features` call, one batched matrix product per layer), about as fast as one.
+:func:`~agents.dagger.features` call, one batched matrix product per layer): three members decide in
+0.54 ms a step in the report, one network in 0.29 ms.
 
-    python -m agents.ensemble runs/margin_seeds/seed0 runs/margin_seeds/seed1 runs/margin_seeds/seed2 \\
+    python -m agents.ensemble runs/margin4000/seed0 runs/margin4000/seed1 runs/margin4000/seed2 \\
         --out agents/pretrained/dagger_TwinBody-v0.pt --validate
 
 Each argument is a DAgger run folder (its ``best.pt``) or a DAgger ``.pt`` file.
