@@ -225,6 +225,13 @@ def build(
     return library
 
 
+def library_argument(value: str | Path | None, env_id: str) -> Path | None:
+    """A ``--from`` or ``--warm-from`` value: a library file, or ``"shipped"``, the env's shipped one."""
+    if value is None:
+        return None
+    return shipped_library(env_id) if str(value) == "shipped" else Path(value)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m twinbody_gym.library", description="Build, extend or describe a plan library of solved drops."
@@ -260,15 +267,11 @@ def main(argv: list[str] | None = None) -> int:
             if args.out is None:
                 args.out = DEFAULT_LIBRARIES.get(args.env, DEFAULT_LIBRARY.with_name(f"plans_{args.env}.npz"))
             start = time.time()
-            start_from = args.start_from
-            if start_from == "shipped":
-                start_from = shipped_library(args.env)
-            warm_from = shipped_library(args.env) if str(args.warm_from) == "shipped" else args.warm_from
             backend = backend_from_args(args, items=args.drops)
             library = build(args.out, args.drops, args.env, batch=args.batch, jit=args.jit,
-                            progress=args.progress, backend=backend,
-                            start_from=None if start_from is None else Path(start_from),
-                            clearance=args.clearance, warm_from=warm_from)  # fmt: skip
+                            progress=args.progress, backend=backend, clearance=args.clearance,
+                            start_from=library_argument(args.start_from, args.env),
+                            warm_from=library_argument(args.warm_from, args.env))  # fmt: skip
             print(f"{args.out}: {len(library)} drops ({time.time() - start:.0f} s this run)")
         else:
             library = PlanLibrary.load(args.path)
