@@ -19,6 +19,7 @@ success, energy and orientation error of every evaluation drop and the wall cloc
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -29,12 +30,12 @@ from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.monitor import Monitor
 
-from agents.callbacks import Checkpoints, LandingEval, latest_checkpoint
+from agents.callbacks import ActorWarmup, Checkpoints, LandingEval, latest_checkpoint
 from agents.demonstrations import library_seeds, load_or_collect
 from agents.evaluation import run_policy, summarize
-from agents.models import load_model, make_model, pretrain_actor
+from agents.models import load_model, make_model, pretrain_actor, start_at_zero
 from agents.replay import DemoReplayBuffer, add_to_buffer
-from agents.residual import load_imitation, residual_demonstrations
+from agents.residual import load_imitation, prior_digest, residual_demonstrations
 from agents.sac import FixedDrops, SACConfig, eval_seeds, make_env, make_training_env
 
 
@@ -69,7 +70,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--residual-of",
         default=None,
         metavar="POLICY",
-        help="learn a residual on this imitation policy: 'dagger' (the shipped one) or a BC/DAgger .pt file",
+        help="learn a residual on this imitation policy: 'dagger' (the shipped one, the default), a BC/DAgger "
+        ".pt file, or 'none' (SAC flies alone)",
     )
     parser.add_argument("--config", type=Path, default=None, help="start from this config.json instead of the defaults")
     parser.add_argument("--out", type=Path, default=None, help="run folder (default a fresh one under runs/)")
@@ -92,6 +94,8 @@ def build_config(args: argparse.Namespace) -> SACConfig:
         "residual_of": args.residual_of,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
+    if args.residual_of == "none":
+        overrides["residual_of"] = None
     if args.resume is None:
         base = SACConfig().to_dict() if args.config is None else SACConfig.read(args.config).to_dict()
         return SACConfig.from_dict({**base, **overrides})
@@ -136,6 +140,8 @@ def train(config: SACConfig, run_dir: Path, resume: bool, progress: bool = True)
             else {}
         )
         model = make_model(config, env, tensorboard_log=str(run_dir / "tb"), **buffer_args)
+        if config.residual_of is not None and config.residual_log_std is not None:
+            start_at_zero(model, config.residual_log_std)
         if config.demo_drops:
             try:
                 demos = load_or_collect(config, run_dir, progress)
@@ -144,7 +150,8 @@ def train(config: SACConfig, run_dir: Path, resume: bool, progress: bool = True)
                 return 2
             demo_seconds = float(demos.get("seconds", 0.0))
             if config.residual_of is not None:
-                demos = residual_demonstrations(demos, load_imitation(config.residual_of), config.residual_scale)
+                base = load_imitation(config.residual_of, config.residual_of_sha256)
+                demos = residual_demonstrations(demos, base, config.residual_scale, config.residual_cost)
             buffer = model.replay_buffer
             added = buffer.set_demonstrations(demos) if symmetric else add_to_buffer(buffer, demos)
             landings = int(demos["success"].sum())
@@ -175,11 +182,14 @@ def train(config: SACConfig, run_dir: Path, resume: bool, progress: bool = True)
     )
     evaluation.restore(run_dir / "eval")
     checkpoints.init_callback(model)
+    callbacks = [checkpoints, evaluation]
+    if config.residual_of is not None and config.actor_warmup:
+        callbacks.append(ActorWarmup(until=config.learning_starts + config.actor_warmup))
     started = time.time()
     try:
         model.learn(
             remaining,
-            callback=CallbackList([checkpoints, evaluation]),
+            callback=CallbackList(callbacks),
             progress_bar=progress,
             reset_num_timesteps=not resume,
             tb_log_name="sac",
@@ -230,8 +240,11 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError(f"{run_dir} already holds a run; use --resume {run_dir} or another --out")
             if config.demo_drops and not config.demo_solve:
                 library_seeds(config)  # a missing or mismatched library: refused before the run folder exists
-            if config.residual_of is not None:
-                load_imitation(config.residual_of)  # likewise a missing imitation policy
+        if config.residual_of is not None:
+            # Likewise a missing imitation policy, or (resumed) one that changed under the run.
+            load_imitation(config.residual_of, config.residual_of_sha256)
+            if config.residual_of_sha256 is None:  # the run records the prior it starts from
+                config = dataclasses.replace(config, residual_of_sha256=prior_digest(config.residual_of))
     except (ValueError, FileNotFoundError, json.JSONDecodeError) as err:
         print(f"train.py: error: {err}", file=sys.stderr)
         return 2

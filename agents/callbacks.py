@@ -4,6 +4,7 @@
 the newest buffer (each is hundreds of MB). :class:`LandingEval` flies the same fixed drops every
 ``eval_freq`` calls with :func:`stable_baselines3.common.evaluation.evaluate_policy` and records
 what a landing is: success, torque energy and orientation error, besides SB3's rewards.
+:class:`ActorWarmup` holds the actor still while the critics learn.
 """
 
 from __future__ import annotations
@@ -180,3 +181,27 @@ class LandingEval(BaseCallback):
             if self.history["wall_time"]:
                 self.wall_offset = self.history["wall_time"][-1]
                 self.best_success = max(float(np.mean(s)) for s in self.history["success"])
+
+
+class ActorWarmup(BaseCallback):
+    """The actor frozen (``requires_grad`` off on its parameters) until the run has ``until`` env
+    steps: SB3's updates then train only the critics and the entropy coefficient, and the actor's
+    optimiser skips parameters without a gradient. Set again on every (resumed) start."""
+
+    def __init__(self, until: int, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.until = until
+        self.frozen = False
+
+    def _set_frozen(self, frozen: bool) -> None:
+        for parameter in self.model.actor.parameters():
+            parameter.requires_grad_(not frozen)
+        self.frozen = frozen
+
+    def _on_training_start(self) -> None:
+        self._set_frozen(self.num_timesteps < self.until)
+
+    def _on_step(self) -> bool:
+        if self.frozen and self.num_timesteps >= self.until:
+            self._set_frozen(False)
+        return True

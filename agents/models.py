@@ -7,7 +7,8 @@
 
 Any of them may see the observation through :class:`YawInvariantExtractor` (``yaw_invariant``).
 
-:func:`pretrain_actor` clones the demonstrations into the actor before the first RL update.
+:func:`pretrain_actor` clones the demonstrations into the actor before the first RL update;
+:func:`start_at_zero` makes a residual run's actor start exactly at its prior.
 """
 
 from __future__ import annotations
@@ -120,3 +121,16 @@ def pretrain_actor(
         losses.append(total / len(obs))
     model.policy.set_training_mode(False)
     return losses
+
+
+def start_at_zero(model: OffPolicyAlgorithm, log_std: float) -> None:
+    """The actor's mean action set to exactly zero everywhere (its last mean layer zeroed) and its
+    log standard deviation (before the tanh) to ``log_std`` everywhere: a residual run's first
+    flights are its prior's, with exploration noise of ``scale · tanh(N(0, exp(log_std)²))``.
+    Both layers keep learning from there (their inputs, the hidden features, are not zero)."""
+    actor = model.actor
+    with th.no_grad():
+        for layer in (actor.mu, actor.log_std):
+            layer.weight.zero_()
+            layer.bias.zero_()
+        actor.log_std.bias.fill_(log_std)

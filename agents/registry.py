@@ -81,13 +81,14 @@ def load_sac(env: gym.Env | None, path: Path | None, drops: int = 1) -> Any:
         raise PolicyLoadError(f"model file not found: {path}")
     try:
         configs = [path.with_suffix(".config.json"), path.parent / CONFIG_FILE, path.parent.parent / CONFIG_FILE]
-        config = next((SACConfig.read(c) for c in configs if c.is_file()), SACConfig())
+        config = next((SACConfig.read(c) for c in configs if c.is_file()), SACConfig(residual_of=None))
         model = load_model(config, path, device="cpu")
         if config.residual_of is None:
             return model
         from agents.residual import ResidualPolicy, load_imitation
 
-        return ResidualPolicy(load_imitation(config.residual_of), model, config.residual_scale)
+        base = load_imitation(config.residual_of, config.residual_of_sha256)
+        return ResidualPolicy(base, model, config.residual_scale)
     except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError, OSError) as err:
         raise PolicyLoadError(f"cannot read model file {path}: {type(err).__name__}: {err}") from None
 

@@ -11,10 +11,20 @@ those are flown exactly as stored).
 
 :class:`ResidualAction` is the env wrapper SAC trains in; :class:`ResidualPolicy` the trained
 policy as a whole, with stable-baselines3's ``predict``, for evaluation.
+
+Keeping the prior while RL learns (``train.py``'s default since 0.13.0, chosen by the residual arms
+of ``bench/sac_ablation.py``): the actor starts with its mean exactly zero and a small noise
+(``SACConfig.residual_log_std``, :func:`agents.models.start_at_zero`), it stays frozen while the
+critics learn the prior's values (``actor_warmup``, :class:`agents.callbacks.ActorWarmup`), the
+residual is small (``residual_scale`` 0.1) and it costs reward (``residual_cost``,
+:class:`ResidualCost`). Without these the validation landings fell from the prior's 69% to 48-55%
+within 40,000 steps; with them three seeds end at 67-68%. A run records its prior's SHA-256
+(``residual_of_sha256``) and is flown only on that prior.
 """
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -29,11 +39,29 @@ from agents.ensemble import DAGGER_KINDS
 SHIPPED = {"dagger": PRETRAINED_DAGGER}
 
 
-def load_imitation(name: str) -> TorchPolicy:
+def imitation_file(name: str) -> Path:
+    """The file of the imitation policy ``name`` (``"dagger"``: the shipped one)."""
+    return SHIPPED.get(name, Path(name))
+
+
+def prior_digest(name: str) -> str:
+    """SHA-256 of the imitation policy file ``name`` names: what a residual run records of its prior."""
+    return hashlib.sha256(imitation_file(name).read_bytes()).hexdigest()
+
+
+def load_imitation(name: str, sha256: str | None = None) -> TorchPolicy:
     """The imitation policy ``name``: ``"dagger"`` (the shipped one) or the path of a BC or DAgger
     ``.pt`` file, one network or an ensemble (which kind, the file says); ``ValueError`` naming the
-    file if it is none of them."""
-    return DAggerPolicy.load(SHIPPED.get(name, Path(name)), kinds=(*DAGGER_KINDS, BCPolicy))
+    file if it is none of them, or if ``sha256`` is given and the file is no longer the one a
+    residual was trained on (a residual on another prior flies other actions)."""
+    path = imitation_file(name)
+    policy = DAggerPolicy.load(path, kinds=(*DAGGER_KINDS, BCPolicy))
+    if sha256 is not None and prior_digest(name) != sha256:
+        raise ValueError(
+            f"imitation policy {path} has changed since the residual was trained on it "
+            f"(sha256 {prior_digest(name)[:12]}..., the run recorded {sha256[:12]}...)"
+        )
+    return policy
 
 
 class ResidualAction(gym.Wrapper):
@@ -59,6 +87,20 @@ class ResidualAction(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
+class ResidualCost(gym.Wrapper):
+    """Training reward less ``cost · |a|²`` for SAC's residual action ``a`` (clipped to the box, as
+    flown): leaving the prior is paid for at every step."""
+
+    def __init__(self, env: gym.Env, cost: float) -> None:
+        super().__init__(env)
+        self.cost = cost
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        penalty = self.cost * float(np.sum(np.clip(np.asarray(action, dtype=np.float64), -1, 1) ** 2))
+        return obs, reward - penalty, terminated, truncated, info
+
+
 class ResidualPolicy:
     """A residual SAC model and its base as one policy (stable-baselines3's ``predict``)."""
 
@@ -71,11 +113,15 @@ class ResidualPolicy:
         return np.clip(b + self.scale * np.asarray(a), -1, 1).astype(np.float32), state
 
 
-def residual_demonstrations(demos: dict[str, np.ndarray], base: Any, scale: float) -> dict[str, np.ndarray]:
+def residual_demonstrations(
+    demos: dict[str, np.ndarray], base: Any, scale: float, cost: float = 0.0
+) -> dict[str, np.ndarray]:
     """The expert's transitions with their actions as residuals on ``base``; those whose residual
-    falls outside the action box are left out (the stored action would not fly that transition)."""
+    falls outside the action box are left out (the stored action would not fly that transition).
+    Their rewards take the :class:`ResidualCost` ``cost`` of their residual, as the run's own do."""
     residual = (demos["action"] - base.predict(demos["obs"])[0]) / scale
     keep = np.all(np.abs(residual) <= 1.0, axis=1)
     out = {k: (v[keep] if isinstance(v, np.ndarray) and v.shape[:1] == keep.shape else v) for k, v in demos.items()}
     out["action"] = residual[keep].astype(np.float32)
+    out["reward"] = (out["reward"] - cost * np.sum(residual[keep] ** 2, axis=1)).astype(out["reward"].dtype)
     return out

@@ -47,8 +47,9 @@ class SACConfig:
     # The landing dominates the return: at the env's default weights (1/rad, 0.1 s/rad) full torque
     # through a whole fall costs as much as 1 rad of error, and SAC learned to stay still.
     env_kwargs: dict[str, Any] = field(default_factory=lambda: {"orientation_weight": 10.0, "velocity_weight": 1.0})
-    # 100,000 steps: 28.7 min on one core at two updates per step, demonstrations included (docs/training.md).
-    total_timesteps: int = 100_000
+    # 60,000 steps: 24.4 min a run from start to end, demonstrations included (three runs at once on
+    # the 2 cores); the residual holds its prior through them and does not improve on it (docs/training.md).
+    total_timesteps: int = 60_000
     seed: int = 0
     n_envs: int = 1
     learning_rate: float = 3e-4
@@ -99,10 +100,28 @@ class SACConfig:
     # Torch threads of the training process (on two cores, one thread per run is fastest).
     torch_threads: int = 1
     # SAC's action as a residual on a frozen imitation policy (agents.residual): "dagger" (the
-    # shipped DAgger policy) or the path of a BC or DAgger .pt file; None: SAC flies alone.
-    residual_of: str | None = None
+    # shipped DAgger policy) or the path of a BC or DAgger .pt file; None: SAC flies alone (the
+    # default until 0.12.0; bench/sac_ablation.py's residual arms chose this one).
+    residual_of: str | None = "dagger"
+    # SHA-256 of residual_of's file, recorded by train.py when the run starts: the run's model is
+    # flown only on the prior it was trained on.
+    residual_of_sha256: str | None = None
     # How far (in units of tau_max) the residual may move the imitation policy's action.
-    residual_scale: float = 0.3
+    # 0.1: at 0.3 the validation landings fell from the prior's 69% to 52-55% in 40,000 steps.
+    residual_scale: float = 0.1
+    # The next three apply to residual runs only (residual_of set).
+    # The actor starts exactly at the prior (its mean layer zeroed) with this log
+    # standard deviation before the tanh; None keeps SB3's initialisation (std about 1, so the
+    # residual's exploration is about ±scale at every step and the mean starts off zero).
+    residual_log_std: float | None = -2.0
+    # Env steps after learning_starts during which the actor is frozen and only the critics (and the
+    # entropy coefficient) learn: the actor then follows the gradient of a critic that knows the
+    # prior's values instead of an untrained one (agents.callbacks.ActorWarmup).
+    actor_warmup: int = 10_000
+    # The training reward takes residual_cost · |a_RL|² at every step (a pull towards
+    # the prior, as a KL term to it would: the critics learn what leaving the prior costs, so the
+    # actor leaves it only where the landing pays; agents.residual.ResidualCost).
+    residual_cost: float = 0.5
 
     def __post_init__(self) -> None:
         for name in (
@@ -148,6 +167,14 @@ class SACConfig:
             )
         if not (isinstance(self.residual_scale, int | float) and 0 < self.residual_scale <= 2):
             raise ValueError(f"residual_scale must be in (0, 2], got {self.residual_scale!r}")
+        if not isinstance(self.actor_warmup, int | np.integer) or self.actor_warmup < 0:
+            raise ValueError(f"actor_warmup must be an integer >= 0, got {self.actor_warmup!r}")
+        if not (isinstance(self.residual_cost, int | float) and 0 <= self.residual_cost < np.inf):
+            raise ValueError(f"residual_cost must be finite and >= 0, got {self.residual_cost!r}")
+        if self.residual_log_std is not None and not (
+            isinstance(self.residual_log_std, int | float) and -20 <= self.residual_log_std <= 2
+        ):
+            raise ValueError(f"residual_log_std must be in [-20, 2] (SB3's clip), got {self.residual_log_std!r}")
         if self.env_id not in twinbody_gym.ENV_IDS:
             raise ValueError(f"unknown env id {self.env_id!r}; train.py knows {', '.join(twinbody_gym.ENV_IDS)}")
 
@@ -177,7 +204,8 @@ class SACConfig:
             values = json.loads(path.read_text())
         except json.JSONDecodeError as err:
             raise ValueError(f"config file {path} is not JSON: {err}") from None
-        return cls.from_dict(values)
+        # A field the file lacks did not exist when its run was made: that run trained without it.
+        return cls.from_dict({**ABSENT_MEANS_OFF, **values})
 
     @classmethod
     def load(cls, directory: str | Path) -> SACConfig:
@@ -199,6 +227,11 @@ class SACConfig:
             "ent_coef": self.ent_coef,
             "policy_kwargs": {"net_arch": list(self.net_arch)},
         }
+
+
+#: Fields a stored configuration may lack, and what their absence means (the release that added
+#: them changed the defaults, not the runs made before it).
+ABSENT_MEANS_OFF: dict[str, Any] = {"residual_of": None, "residual_log_std": None, "actor_warmup": 0, "residual_cost": 0.0}
 
 
 class TrainingReward(gym.Wrapper):
@@ -282,12 +315,17 @@ def make_env(config: SACConfig, residual: bool = True) -> gym.Env:
         return env
     from agents.residual import ResidualAction, load_imitation  # torch: only for residual runs
 
-    return ResidualAction(env, load_imitation(config.residual_of), config.residual_scale)
+    return ResidualAction(env, load_imitation(config.residual_of, config.residual_of_sha256), config.residual_scale)
 
 
 def make_training_env(config: SACConfig, residual: bool = True) -> gym.Env:
-    """One training env of a run: :func:`make_env` with :class:`TrainingReward`."""
+    """One training env of a run: :func:`make_env` with :class:`TrainingReward` (and, for a
+    residual run with ``residual_cost``, :class:`agents.residual.ResidualCost`)."""
     env = make_env(config, residual)
+    if config.residual_of is not None and residual and config.residual_cost:
+        from agents.residual import ResidualCost
+
+        env = ResidualCost(env, config.residual_cost)
     return TrainingReward(
         env, config.shaping_weight, config.success_bonus, config.gamma, config.contact_penalty, config.clearance_weight
     )

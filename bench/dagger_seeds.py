@@ -40,6 +40,21 @@ from twinbody_gym.wrappers import make_flat
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def goal_figures(policy, flown: list) -> dict:
+    """A goal-env policy's landings by goal kind on its report drops ``flown``, and Table I's two drops."""
+    by_kind = {
+        k: f"{sum(r.success for r in flown if r.goal_kind == k)}/{sum(r.goal_kind == k for r in flown)}"
+        for k in GOAL_KINDS
+    }
+    cases = {}
+    for case, case_id in CASE_ENV_IDS.items():
+        case_env = gym.make(case_id)
+        landing = run_policy(case_env, for_observation(policy, POLICIES["dagger"], case_env), [0], case_id,
+                             progress=False)[0]  # fmt: skip
+        cases[f"case{case}"] = {"success": landing.success, "orientation_error_deg": landing.orientation_error_deg}
+    return {"by_goal_kind": by_kind, "cases": cases}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="0,1,2", help="run seeds, comma-separated")
@@ -73,18 +88,7 @@ def main() -> None:
         best = run_policy(env, policy, drops, f"seed {seed}", progress=False)
         cloned = run_policy(env, DAggerPolicy.load(run.model_file(0)), drops, f"cloning {seed}", progress=False)
         landed = [r.seed for r in best if r.success]
-        extra = {}
-        if args.env == GOAL_ENV_ID:
-            extra["by_goal_kind"] = {
-                k: f"{sum(r.success for r in best if r.goal_kind == k)}/{sum(r.goal_kind == k for r in best)}"
-                for k in GOAL_KINDS
-            }
-            extra["cases"] = {}
-            for case, case_id in CASE_ENV_IDS.items():
-                case_env = gym.make(case_id)
-                flown = run_policy(case_env, for_observation(policy, POLICIES["dagger"], case_env), [0], case_id,
-                                   progress=False)[0]  # fmt: skip
-                extra["cases"][f"case{case}"] = {"success": flown.success, "orientation_error_deg": flown.orientation_error_deg}
+        extra = goal_figures(policy, best) if args.env == GOAL_ENV_ID else {}
         runs.append(
             {
                 "seed": seed,
@@ -119,6 +123,7 @@ def main() -> None:
             "report_success": float(np.mean([r.success for r in flown])),
             "report_landed": sum(r.success for r in flown),
             "landed_not_by_expert": sum(r.success and not expert[r.seed] for r in flown),
+            **(goal_figures(policy, flown) if args.env == GOAL_ENV_ID else {}),
         }
         print(f"ensemble of the {len(runs)} seeds: validation {ensemble['validation_success']:.0%}, report drops "
               f"landed {ensemble['report_landed']}/{len(drops)}", flush=True)  # fmt: skip

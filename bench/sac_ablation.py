@@ -9,9 +9,12 @@ started again. After each run the arm's results are written to ``<--json-dir>/<a
 
     python bench/sac_ablation.py --arms base,demos_300 --seeds 0,1 --timesteps 40000
     python bench/sac_ablation.py --plot docs/ablation.png     # redraw (and tabulate) from the JSON files alone
+    python bench/sac_ablation.py --arms residual_keep --seeds 0,1,2 --timesteps 60000 --eval-freq 10000 \
+        --json-dir bench/results/residual_ablation               # the residual arms (0.13.0), a screen of their own
 
 Last line: ``ablation_best_to_base: X`` (the best arm's score over the base arm's, same budget,
-among the arms in this call; the score is the success over each seed's last two evaluations).
+among the arms in this call; the score is the success over each seed's last two evaluations), or
+``ablation_best_score: X`` where the call has no base arm.
 """
 
 from __future__ import annotations
@@ -33,9 +36,13 @@ sys.path.insert(0, str(ROOT))
 from agents.sac import SACConfig  # noqa: E402
 from twinbody_gym.parallel import BackendError, add_backend_arguments, backend_from_args  # noqa: E402
 
+#: SAC flying alone, as every default before 0.13.0 (whose default is a residual on the DAgger policy).
+ALONE: dict = {"residual_of": None, "residual_scale": 0.3, "residual_log_std": None, "actor_warmup": 0, "residual_cost": 0.0}
 #: The screen's base: SACConfig() as it was before this ablation chose its default (plain critics,
-#: one update per step); every arm is a change to it.
-BASE: dict = {"critic_layer_norm": False, "gradient_steps": 1}
+#: one update per step, SAC alone); every arm is a change to it.
+BASE: dict = {"critic_layer_norm": False, "gradient_steps": 1, **ALONE}
+#: 0.5.0's default, the base of the residual arms.
+DEFAULT_050: dict = {"critic_layer_norm": True, "gradient_steps": 2}
 #: Each arm: changes to BASE (docs/results.md says what each tests).
 ARMS: dict[str, dict] = {
     "base": {},
@@ -54,6 +61,20 @@ ARMS: dict[str, dict] = {
         "demo_solve": True,
         "demo_drops": 300,
         "env_kwargs": {**SACConfig().env_kwargs, "control_frequency": 50},
+    },
+    # SAC as a residual on the shipped DAgger policy (agents.residual), 0.5.0's default otherwise:
+    # how to keep the prior while RL learns (0.13.0; the last arm became the default).
+    "residual": {**DEFAULT_050, "residual_of": "dagger"},
+    "residual_warmup": {**DEFAULT_050, "residual_of": "dagger", "residual_log_std": -2.0, "actor_warmup": 10_000},
+    "residual_warmup_scale01": {
+        **DEFAULT_050, "residual_of": "dagger", "residual_log_std": -2.0, "actor_warmup": 10_000, "residual_scale": 0.1,
+    },
+    "residual_warmup_cost": {
+        **DEFAULT_050, "residual_of": "dagger", "residual_log_std": -2.0, "actor_warmup": 10_000, "residual_cost": 0.5,
+    },
+    "residual_keep": {
+        **DEFAULT_050, "residual_of": "dagger", "residual_log_std": -2.0, "actor_warmup": 10_000, "residual_scale": 0.1,
+        "residual_cost": 0.5,
     },
 }
 
@@ -183,7 +204,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {r['arm']} | {change} | {score(r):.1%} | {finals} | {wall:.1f} min |")
         print(f"wrote {args.plot} from {len(results)} arms")
         by_arm = {r["arm"]: score(r) for r in results}
-        print(f"ablation_best_to_base: {max(by_arm.values()) / by_arm['base']:.3f}")
+        if "base" in by_arm:
+            print(f"ablation_best_to_base: {max(by_arm.values()) / by_arm['base']:.3f}")
+        else:  # a screen of its own (e.g. the residual arms' --json-dir)
+            print(f"ablation_best_score: {max(by_arm.values()):.3f}")
         return 0
     arms = args.arms.split(",")
     unknown = sorted(set(arms) - set(ARMS))
@@ -214,9 +238,11 @@ def main(argv: list[str] | None = None) -> int:
         wall = np.mean([r["wall_time_s"][-1] for r in runs]) / 60
         print(f"{arm:20s} score {finals[arm]:.1%}; final success {last}; wall clock {wall:.1f} min")
     best = max(finals, key=finals.get)
-    base = finals.get("base", np.nan)
     print(f"best arm: {best}")
-    print(f"ablation_best_to_base: {finals[best] / base if base else float('nan'):.3f}")
+    if finals.get("base"):
+        print(f"ablation_best_to_base: {finals[best] / finals['base']:.3f}")
+    else:  # no base arm in this call (e.g. the residual arms)
+        print(f"ablation_best_score: {finals[best]:.3f}")
     return 0
 
 

@@ -1,14 +1,16 @@
 """Data-scaling curve of SAC: landings on unseen drops against the expert demonstrations it starts from.
 
-For each N, ``python train.py --demo-drops N --seed S`` (the default configuration, 100,000 steps;
+For each N, ``python train.py --demo-drops N --seed S --residual-of none --timesteps 100000`` (SAC
+alone, 0.5.0-0.12.0's default configuration;
 its demonstrations are the solved drops among the plan library's first N) in
 ``<--runs>/sac_<N>_seed<S>`` (resumed if interrupted, skipped if finished); its
 ``eval/best_model.zip`` (chosen on the validation drops, seeds 1,000,000+) then flies the report's
 drops (seeds 0..199, ``evaluate.py``'s), which no run trained on or was selected on. Points already
-in ``--json`` are kept (the shipped SAC's, all 3,000 library drops, can be added with ``--model``).
+in ``--json`` are kept (the SAC alone shipped until 0.12.0, all 3,000 library drops, was added with
+``--model``: ``git show 0957e3f:agents/pretrained/sac_TwinBody-v0.zip > sac_0120.zip``).
 
     python bench/sac_data_scaling.py --drops 665,1330 --json bench/results/sac_data_scaling.json
-    python bench/sac_data_scaling.py --drops 3000 --model agents/pretrained/sac_TwinBody-v0.zip --json ...
+    python bench/sac_data_scaling.py --drops 3000 --model sac_0120.zip --json ...
 
 The last line is the learned-to-expert landing ratio at the largest N.
 """
@@ -32,13 +34,18 @@ from twinbody_gym.ids import ENV_ID
 ROOT = Path(__file__).resolve().parents[1]
 
 
+#: SAC alone for 100,000 steps, as the default was when this curve was measured (0.6.0; since
+#: 0.13.0 the default is a residual on DAgger, whose prior holds expert data of its own).
+ALONE = ["--residual-of", "none", "--timesteps", "100000"]
+
+
 def train(run: Path, drops: int, seed: int) -> Path:
     """The run's best model, training it first (or resuming it) unless it has finished."""
     if not (run / "final_eval.json").exists():
         argv = (
             ["--resume", str(run)]
             if (run / "checkpoints").exists()
-            else ["--demo-drops", str(drops), "--seed", str(seed), "--out", str(run)]
+            else ["--demo-drops", str(drops), "--seed", str(seed), "--out", str(run), *ALONE]
         )
         run.parent.mkdir(parents=True, exist_ok=True)
         with open(run.parent / f"{run.name}.log", "a") as log:

@@ -250,7 +250,7 @@ def test_the_goal_dagger_flies_the_table_i_envs_through_the_observation_layout(t
     report = json.loads(out.read_text())
     assert report["dagger_model"].endswith(PRETRAINED_GOAL_DAGGER.name)
     assert all(report["cases"][c]["dagger"]["model"].endswith(PRETRAINED_GOAL_DAGGER.name) for c in ("case1", "case2"))
-    policy = DAggerPolicy.load(PRETRAINED_GOAL_DAGGER)
+    policy = load_dagger(PRETRAINED_GOAL_DAGGER)
     flown = for_observation(policy, POLICIES["dagger"], gym.make("TwinBody-Case2-v0"))
     obs, _ = gym.make("TwinBody-Case2-v0").reset()
     padded = np.r_[obs, 0.0, 0.0, 0.0]
@@ -260,14 +260,18 @@ def test_the_goal_dagger_flies_the_table_i_envs_through_the_observation_layout(t
     np.testing.assert_array_equal(v0.predict(goal_obs)[0], v0.policy.predict(goal_obs[: Obs.size])[0])
 
 
-def test_the_shipped_goal_dagger_is_the_best_validated_seed_of_the_goal_spread() -> None:
-    policy = DAggerPolicy.load(PRETRAINED_GOAL_DAGGER)
-    assert policy.obs_size == Obs.flat_goal_size
-    config = DAggerConfig.from_dict(policy.meta["dagger"]["config"])
-    assert config.same_run(DAggerConfig(env_id=GOAL_ENV_ID, seed=config.seed))  # the default recipe on goals
+def test_the_shipped_goal_dagger_is_the_ensemble_of_the_goal_spread() -> None:
+    """The ensemble of the seeds of the goal env's measured spread, each the default recipe on
+    goals at its seed and its run's best round, validated as the spread's JSON records."""
+    policy = load_dagger(PRETRAINED_GOAL_DAGGER)
+    assert isinstance(policy, DAggerEnsemble) and policy.obs_size == Obs.flat_goal_size
     spread = json.loads((Path(__file__).parent.parent / "bench" / "results" / "goal_dagger_seeds.json").read_text())
     assert spread["env"] == GOAL_ENV_ID
-    best = max(spread["runs"], key=lambda r: max(r["validation_success"]))
-    assert config.seed == best["seed"] and policy.meta["dagger"]["validation_success"] == max(best["validation_success"])
+    configs = [DAggerConfig.from_dict(m.meta["dagger"]["config"]) for m in policy.members]
+    assert [c.seed for c in configs] == spread["ensemble"]["members"] == [r["seed"] for r in spread["runs"]]
+    for member, config, run in zip(policy.members, configs, spread["runs"], strict=True):
+        assert config.same_run(DAggerConfig(env_id=GOAL_ENV_ID, seed=config.seed))  # the default recipe on goals
+        assert member.meta["dagger"]["validation_success"] == max(run["validation_success"])
+    assert policy.meta["validation_success"] == spread["ensemble"]["validation_success"]
     obs, _ = make_flat(GOAL_ENV_ID).reset(seed=0)
     assert make_flat(GOAL_ENV_ID).action_space.contains(policy.predict(obs)[0].astype(np.float32))

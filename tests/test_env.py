@@ -6,6 +6,7 @@ import math
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -56,6 +57,12 @@ def test_installed_version_is_the_package_version():
     from importlib.metadata import version
 
     assert version("twinbody-gym") == twinbody_gym.__version__  # pyproject reads it from __init__
+
+
+def test_the_citation_names_the_package_version():
+    citation = (Path(__file__).resolve().parents[1] / "CITATION.cff").read_text()
+    versions = [line.split(":", 1)[1].strip() for line in citation.splitlines() if line.strip().startswith("version:")]
+    assert versions == [twinbody_gym.__version__] * 2, versions
 
 
 def test_spaces():

@@ -221,8 +221,14 @@ def test_shipped_policy_loads_and_acts() -> None:
 
 def test_shipped_policy_was_trained_with_the_default_configuration() -> None:
     """One source of truth: changing a default without retraining the shipped policy fails here."""
+    import dataclasses
+
+    from agents.residual import prior_digest
+
     shipped = SACConfig.read(PRETRAINED_MODEL.with_suffix(".config.json"))
-    assert shipped == SACConfig()
+    assert dataclasses.replace(shipped, residual_of_sha256=None) == SACConfig()
+    # ... and on the DAgger policy shipped beside it: a new DAgger without a retrained SAC fails here.
+    assert shipped.residual_of == "dagger" and shipped.residual_of_sha256 == prior_digest("dagger")
 
 
 def test_wilson_interval() -> None:
@@ -391,7 +397,7 @@ def test_the_default_training_path_mixes_demonstrations_and_resumes_with_them(tm
 
     config = SACConfig(
         total_timesteps=300, learning_starts=100, batch_size=16, net_arch=[16, 16],
-        demo_drops=4, eval_freq=150, eval_episodes=1, checkpoint_freq=150,
+        demo_drops=4, eval_freq=150, eval_episodes=1, checkpoint_freq=150, residual_of=None,
     )  # fmt: skip
     run = train_config(config, tmp_path)
     demos = np.load(run / demonstrations.DEMO_FILE)
