@@ -196,7 +196,9 @@ class SACConfig:
 
     @classmethod
     def read(cls, path: str | Path) -> SACConfig:
-        """A configuration from a JSON file (``config.json`` of a run)."""
+        """A configuration from a JSON file (``config.json`` of a run). Fields it lacks take their
+        dataclass defaults, but for :data:`ABSENT_MEANS_OFF`'s: a file without ``residual_of`` is
+        a run of SAC alone, as every run was before 0.13.0."""
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"config file not found: {path}")

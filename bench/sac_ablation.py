@@ -33,11 +33,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from agents.sac import SACConfig  # noqa: E402
+from agents.sac import ABSENT_MEANS_OFF, SACConfig  # noqa: E402
 from twinbody_gym.parallel import BackendError, add_backend_arguments, backend_from_args  # noqa: E402
 
-#: SAC flying alone, as every default before 0.13.0 (whose default is a residual on the DAgger policy).
-ALONE: dict = {"residual_of": None, "residual_scale": 0.3, "residual_log_std": None, "actor_warmup": 0, "residual_cost": 0.0}
+#: SAC flying alone, as every default before 0.13.0 (whose default is a residual on the DAgger policy),
+#: with 0.6.0's residual scale for the residual arms.
+ALONE: dict = {**ABSENT_MEANS_OFF, "residual_scale": 0.3}
 #: The screen's base: SACConfig() as it was before this ablation chose its default (plain critics,
 #: one update per step, SAC alone); every arm is a change to it.
 BASE: dict = {"critic_layer_norm": False, "gradient_steps": 1, **ALONE}
