@@ -74,14 +74,15 @@ def load_sac(env: gym.Env | None, path: Path | None, drops: int = 1) -> Any:
     from ``config.json`` of its run folder or the ``.config.json`` beside it; a residual run is
     wrapped around its imitation policy."""
     from agents.models import load_model
-    from agents.sac import CONFIG_FILE, PRETRAINED_MODEL, SACConfig
+    from agents.sac import ABSENT_MEANS_OFF, CONFIG_FILE, PRETRAINED_MODEL, SACConfig
 
     path = PRETRAINED_MODEL if path is None else path
     if not path.is_file():
         raise PolicyLoadError(f"model file not found: {path}")
     try:
         configs = [path.with_suffix(".config.json"), path.parent / CONFIG_FILE, path.parent.parent / CONFIG_FILE]
-        config = next((SACConfig.read(c) for c in configs if c.is_file()), SACConfig(residual_of=None))
+        # No configuration at all: as one that lacks every field (SAC alone, ABSENT_MEANS_OFF).
+        config = next((SACConfig.read(c) for c in configs if c.is_file()), SACConfig(**ABSENT_MEANS_OFF))
         model = load_model(config, path, device="cpu")
         if config.residual_of is None:
             return model

@@ -56,10 +56,10 @@ def load_imitation(name: str, sha256: str | None = None) -> TorchPolicy:
     residual was trained on (a residual on another prior flies other actions)."""
     path = imitation_file(name)
     policy = DAggerPolicy.load(path, kinds=(*DAGGER_KINDS, BCPolicy))
-    if sha256 is not None and prior_digest(name) != sha256:
+    if sha256 is not None and (digest := prior_digest(name)) != sha256:
         raise ValueError(
             f"imitation policy {path} has changed since the residual was trained on it "
-            f"(sha256 {prior_digest(name)[:12]}..., the run recorded {sha256[:12]}...)"
+            f"(sha256 {digest[:12]}..., the run recorded {sha256[:12]}...)"
         )
     return policy
 

@@ -44,6 +44,10 @@ ALONE: dict = {**ABSENT_MEANS_OFF, "residual_scale": 0.3}
 BASE: dict = {"critic_layer_norm": False, "gradient_steps": 1, **ALONE}
 #: 0.5.0's default, the base of the residual arms.
 DEFAULT_050: dict = {"critic_layer_norm": True, "gradient_steps": 2}
+#: The residual arms, each a step on the one before: SAC as a residual on the shipped DAgger, then
+#: its actor started at zero and frozen while the critics learn (the scale and the cost on top).
+RESIDUAL: dict = {**DEFAULT_050, "residual_of": "dagger"}
+WARMUP: dict = {**RESIDUAL, "residual_log_std": -2.0, "actor_warmup": 10_000}
 #: Each arm: changes to BASE (docs/results.md says what each tests).
 ARMS: dict[str, dict] = {
     "base": {},
@@ -65,18 +69,11 @@ ARMS: dict[str, dict] = {
     },
     # SAC as a residual on the shipped DAgger policy (agents.residual), 0.5.0's default otherwise:
     # how to keep the prior while RL learns (0.13.0; the last arm became the default).
-    "residual": {**DEFAULT_050, "residual_of": "dagger"},
-    "residual_warmup": {**DEFAULT_050, "residual_of": "dagger", "residual_log_std": -2.0, "actor_warmup": 10_000},
-    "residual_warmup_scale01": {
-        **DEFAULT_050, "residual_of": "dagger", "residual_log_std": -2.0, "actor_warmup": 10_000, "residual_scale": 0.1,
-    },
-    "residual_warmup_cost": {
-        **DEFAULT_050, "residual_of": "dagger", "residual_log_std": -2.0, "actor_warmup": 10_000, "residual_cost": 0.5,
-    },
-    "residual_keep": {
-        **DEFAULT_050, "residual_of": "dagger", "residual_log_std": -2.0, "actor_warmup": 10_000, "residual_scale": 0.1,
-        "residual_cost": 0.5,
-    },
+    "residual": RESIDUAL,
+    "residual_warmup": WARMUP,
+    "residual_warmup_scale01": {**WARMUP, "residual_scale": 0.1},
+    "residual_warmup_cost": {**WARMUP, "residual_cost": 0.5},
+    "residual_keep": {**WARMUP, "residual_scale": 0.1, "residual_cost": 0.5},
 }
 
 

@@ -80,8 +80,6 @@ def test_the_demonstrations_of_a_residual_run_are_the_experts_own_flights(base_f
     """They are flown without the residual wrapper (the expert's actions are torques, not
     residuals) and converted afterwards: the same flights as for a plain run."""
     from agents import demonstrations
-    from agents.sac import SACConfig
-
     plain = demonstrations.collect(SACConfig(demo_drops=6), progress=False, workers=1)
     residual = demonstrations.collect(SACConfig(demo_drops=6, residual_of=str(base_file)), progress=False, workers=1)
     for key in ("obs", "action", "reward", "success"):
@@ -95,8 +93,6 @@ def test_a_residual_actor_started_at_zero_flies_its_prior_until_the_warmup_ends(
     import json
 
     from stable_baselines3 import SAC
-
-    from agents.sac import SACConfig
 
     config = SACConfig(
         residual_of=str(base_file), residual_log_std=-3.0, actor_warmup=150, learning_starts=100,
@@ -121,8 +117,6 @@ def test_a_residual_actor_started_at_zero_flies_its_prior_until_the_warmup_ends(
 
 
 def test_residual_start_arguments_are_checked() -> None:
-    from agents.sac import SACConfig
-
     with pytest.raises(ValueError, match=r"residual_log_std must be in \[-20, 2\].*nan"):
         SACConfig(residual_of="dagger", residual_log_std=float("nan"))
     with pytest.raises(ValueError, match="actor_warmup must be an integer >= 0, got -5"):
@@ -131,7 +125,7 @@ def test_residual_start_arguments_are_checked() -> None:
 
 def test_the_residual_cost_is_paid_in_training_and_by_the_demonstrations(base_file: Path) -> None:
     from agents.residual import ResidualCost
-    from agents.sac import SACConfig, make_training_env
+    from agents.sac import make_training_env
 
     plain = make_training_env(SACConfig(residual_of=str(base_file), residual_cost=0.0))
     costly = make_training_env(SACConfig(residual_of=str(base_file), residual_cost=0.5))
