@@ -179,6 +179,12 @@ class DAggerConfig:
     rounds: int = 6
     #: β_i = beta_decay**i: the chance that the expert's action is flown at a step of round i.
     beta_decay: float = 0.0
+    #: Standard deviation (units of ``tau_max``) of Gaussian noise added to every flown action,
+    #: the expert's and the learner's, in every round (DART, Laskey et al. 2017): the flights then
+    #: visit a tube around the paths they would fly, and each visited state is labelled as before
+    #: (the label carries no noise). 0: none (the default, as the shipped policies were trained;
+    #: 0.1 is measured in docs/results.md).
+    action_noise: float = 0.0
     #: Every labelled step also as its mirror image.
     mirror: bool = True
     hidden: list[int] = field(default_factory=lambda: [512, 512, 512])
@@ -214,6 +220,8 @@ class DAggerConfig:
             raise DAggerError(f"drops must be a positive integer or None (all), got {self.drops!r}")
         if not 0 <= self.beta_decay <= 1:
             raise DAggerError(f"beta_decay must be in [0, 1], got {self.beta_decay!r}")
+        if not (isinstance(self.action_noise, int | float) and 0 <= self.action_noise <= 1):
+            raise DAggerError(f"action_noise must be in [0, 1] (units of tau_max), got {self.action_noise!r}")
         if not self.hidden or not all(isinstance(h, int) and h > 0 for h in self.hidden):
             raise DAggerError(f"hidden must be positive layer sizes, got {self.hidden!r}")
         if not (0 < self.lr_final <= self.lr):
@@ -241,8 +249,9 @@ class DAggerConfig:
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> DAggerConfig:
         """A configuration as :meth:`to_dict` wrote it; one of 0.10.0 or before has no ``clearance``:
-        its labels tracked the library's own plans."""
-        return cls(**{"clearance": None, **values})
+        its labels tracked the library's own plans; one of 0.13.0 or before no ``action_noise``: its
+        flights had none."""
+        return cls(**{"clearance": None, "action_noise": 0.0, **values})
 
     @classmethod
     def read(cls, path: Path) -> DAggerConfig:
@@ -270,10 +279,17 @@ _LEARNERS: dict[str, DAggerPolicy] = {}
 
 
 def fly(
-    env_id: str, library: str, model: str | None, beta: float, rng_key: tuple[int, int], seeds: list[int]
+    env_id: str,
+    library: str,
+    model: str | None,
+    beta: float,
+    rng_key: tuple[int, int],
+    seeds: list[int],
+    noise: float = 0.0,
 ) -> list[dict[str, Any]]:
     """Fly the drops ``seeds`` (in a worker process): per drop its visited observations, the
-    expert's label at each, who flew each step, the deviation from the plan and the landing."""
+    expert's label at each, who flew each step, the deviation from the plan and the landing; every
+    flown action with Gaussian noise of standard deviation ``noise`` (``DAggerConfig.action_noise``)."""
     th.set_num_threads(1)
     env = make_flat(env_id)
     expert = process_expert(env, jit=False, library=library)  # the library's terminal set: its stored plans
@@ -287,7 +303,7 @@ def fly(
     out = []
     for seed in seeds:
         rng = np.random.default_rng([*rng_key, seed])  # (run seed, round, drop): the same whatever the workers
-        flier = _Mixture(expert, learner, beta, rng, f"drop {seed} is not stored in {library}")
+        flier = _Mixture(expert, learner, beta, rng, f"drop {seed} is not stored in {library}", noise)
         last = episode(env, flier, seed)[-1]
         out.append({**{k: np.asarray(v) for k, v in flier.steps.items()}, "success": bool(last.info["is_success"])})
     return out
@@ -295,10 +311,20 @@ def fly(
 
 class _Mixture:
     """What flies a drop in a round: the expert with probability ``beta`` at each step, else the
-    learner; it records the expert's label at every visited state (and the plan deviation)."""
+    learner, plus Gaussian noise of standard deviation ``noise`` (clipped to the torque bound); it
+    records the expert's label at every visited state (and the plan deviation)."""
 
-    def __init__(self, expert: Any, learner: DAggerPolicy | None, beta: float, rng: np.random.Generator, what: str):
+    def __init__(
+        self,
+        expert: Any,
+        learner: DAggerPolicy | None,
+        beta: float,
+        rng: np.random.Generator,
+        what: str,
+        noise: float = 0.0,
+    ) -> None:
         self.expert, self.learner, self.beta, self.rng, self.what = expert, learner, beta, rng, what
+        self.noise = noise
         self.steps: dict[str, list] = {"obs": [], "label": [], "by_expert": [], "deviation": []}
 
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
@@ -307,6 +333,8 @@ class _Mixture:
             raise DAggerError(f"{self.what}: its label would need a solve")
         by_expert = self.learner is None or self.rng.random() < self.beta
         action = label if by_expert else self.learner.predict(obs)[0]
+        if self.noise:
+            action = np.clip(action + self.rng.normal(0.0, self.noise, np.shape(action)), -1.0, 1.0).astype(np.float32)
         dx = self.expert.deviation[0]
         for key, value in zip(self.steps, (obs, label, by_expert, np.full(10, np.nan) if dx is None else dx)):
             self.steps[key].append(value)
@@ -402,7 +430,9 @@ class DAggerRun:
         started = time.time()
         if not self.round_file(i).exists():  # flown, not yet fitted: reuse the labels
             model = None if i == 0 else str(self.model_file(i - 1))
-            work = functools.partial(fly, cfg.env_id, str(self.library), model, cfg.beta(i), (cfg.seed, i))
+            work = functools.partial(
+                fly, cfg.env_id, str(self.library), model, cfg.beta(i), (cfg.seed, i), noise=cfg.action_noise
+            )
             flights = map_chunks(work, self.seeds, cfg.workers, chunk=25, desc=f"round {i} flights", progress=self.progress)
             arrays = {k: np.concatenate([f[k] for f in flights]) for k in ("obs", "label", "by_expert", "deviation")}
             arrays["success"] = np.array([f["success"] for f in flights])
@@ -494,6 +524,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--hidden", default=None, help="hidden layer sizes, comma-separated (default 512,512,512)")
     parser.add_argument("--beta-decay", type=float, default=None, help="β_i = BETA_DECAY**i (default 0)")
     parser.add_argument(
+        "--action-noise", type=float, default=None, metavar="STD",
+        help=f"Gaussian noise on every flown action, units of tau_max (DART; default {defaults.action_noise:g})",
+    )  # fmt: skip
+    parser.add_argument(
         "--clearance", type=float, default=None, metavar="M",
         help=f"the labels' R-body clearance at touchdown in metres (default {LABEL_CLEARANCE} for a face target)",
     )  # fmt: skip
@@ -510,7 +544,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def config_from_args(args: argparse.Namespace) -> DAggerConfig:
     values: dict[str, Any] = {}
-    for name in ("env_id", "library", "drops", "rounds", "epochs", "beta_decay", "seed", "workers", "torch_threads"):
+    names = ("env_id", "library", "drops", "rounds", "epochs", "beta_decay", "action_noise", "seed", "workers", "torch_threads")
+    for name in names:
         if getattr(args, name) is not None:
             values[name] = getattr(args, name)
     if args.hidden is not None:

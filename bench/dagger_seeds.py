@@ -65,7 +65,14 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=DAggerConfig().epochs, help="the recipe's passes of round 0")
     parser.add_argument("--no-clearance", action="store_true", help="labels on the library's own plans (0.10.0)")
     parser.add_argument("--library", default="default", help="plan library of the training drops (default: shipped)")
+    parser.add_argument(
+        "--action-noise", type=float, default=DAggerConfig().action_noise, help="DART's noise on the flown actions"
+    )
     parser.add_argument("--workers", type=int, default=None, help="rollout processes of a run that trains")
+    parser.add_argument(
+        "--as-is", action="store_true",
+        help="fly each run's finished rounds as they are (its best so far), without training the rest",
+    )  # fmt: skip
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
     if args.expert_report is None:
@@ -80,10 +87,14 @@ def main() -> None:
     for seed in (int(s) for s in args.seeds.split(",")):
         margin = {"clearance": None} if args.no_clearance else {}
         config = DAggerConfig(
-            env_id=args.env, library=args.library, seed=seed, epochs=args.epochs, workers=args.workers, **margin
-        )
+            env_id=args.env, library=args.library, seed=seed, epochs=args.epochs, workers=args.workers,
+            action_noise=args.action_noise, **margin,
+        )  # fmt: skip
         run = DAggerRun(config, args.runs / f"seed{seed}", progress=False)
-        run.run()
+        if not args.as_is:
+            run.run()
+        elif run.done() == 0:
+            raise SystemExit(f"{run.dir} has no finished round to fly")
         policy = DAggerPolicy.load(run.dir / BEST_FILE)
         best = run_policy(env, policy, drops, f"seed {seed}", progress=False)
         cloned = run_policy(env, DAggerPolicy.load(run.model_file(0)), drops, f"cloning {seed}", progress=False)
@@ -94,6 +105,7 @@ def main() -> None:
                 "seed": seed,
                 "drops": len(run.seeds),
                 "best_round": run.best_round(),
+                "rounds_done": run.done(),
                 "validation_success": [r["validation_success"] for r in run.log],
                 "report_success": len(landed) / len(drops),
                 "report_landed": len(landed),
@@ -131,6 +143,7 @@ def main() -> None:
         "env": args.env,
         "epochs": args.epochs,
         "clearance": config.clearance,
+        "action_noise": config.action_noise,
         "library": args.library,
         "episodes": len(drops),
         "expert_landed": expert_landed,

@@ -9,8 +9,8 @@ direction, sensor and model draws at every level, :mod:`twinbody_gym.perturbatio
 (seeds 3,000,000 on) are none that a shipped policy trained on or was selected on.
 
 Policies (``--policies``, from :data:`agents.registry.POLICIES`): ``expert`` (plans once at release,
-tracks with TVLQR), ``expert_replan`` (re-plans every 50 ms within 50 ms, its first plan within
-2 s: :mod:`twinbody_gym.replanning`), ``dagger`` and ``sac`` (trained on nominal drops),
+tracks with TVLQR), ``expert_replan`` (re-plans every 50 ms within 50 ms, its first plan's NLPs
+within 1.8 s: :mod:`twinbody_gym.replanning`), ``dagger`` and ``sac`` (trained on nominal drops),
 ``sac_robust`` (trained on ``TwinBody-Robust-v0``). Both experts know the sensors' and motors'
 specifications (``ExpertPolicy.for_env``), not the episode's draws; their model is nominal.
 
@@ -280,8 +280,11 @@ def main(argv: list[str] | None = None) -> int:
             landed = sum(r["success"] for r in records)
             print(f"[{time.time() - started:7.0f} s] {records[0]['policy']:<14} drop {records[0]['seed']}: "
                   f"{landed}/{len(records)} conditions landed", flush=True)  # fmt: skip
-    # The summary holds every policy of the journal (a later run may add one), on these drops.
-    policies = [*policies, *sorted({r["policy"] for r in done} - set(policies))]
+    # The summary holds every policy of the journal (a later run may add one or fly one again), on
+    # these drops, in one order whichever run wrote it last.
+    order = [*POLICY_NAMES, *EXPERTS]
+    present = set(policies) | {r["policy"] for r in done}
+    policies = sorted(present, key=lambda p: (order.index(p) if p in order else len(order), p))
     records = [r for r in done if r["condition"] in names and r["policy"] in policies and r["seed"] in seeds]
     summary = {"drops": args.drops, "seed": SEED, "levels": list(levels), "policies": policies, "conditions": {
         c: {k: v for k, v in vars(p).items() if v} for c, p in conditions(levels).items()

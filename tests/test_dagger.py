@@ -76,6 +76,26 @@ def test_a_mixture_flies_the_expert_with_probability_beta(tmp_path: Path) -> Non
     assert run.log[1]["beta"] == 0.5 and 0.4 < share < 0.6, share
 
 
+def test_action_noise_moves_the_flights_off_the_plans_and_leaves_the_labels_the_experts(tiny_run: DAggerRun) -> None:
+    """DART's noise (``action_noise``): the expert, flying its own plans, meets them to round-off
+    without noise and is pushed off them with it; each visited state is still labelled with the
+    expert's own action there; the same key flies the same noise."""
+    library, seeds = str(tiny_run.library), tiny_run.seeds[:2]
+    clean = dagger.fly("TwinBody-v0", library, None, 1.0, (0, 0), seeds)
+    noisy = dagger.fly("TwinBody-v0", library, None, 1.0, (0, 0), seeds, noise=0.1)
+    again = dagger.fly("TwinBody-v0", library, None, 1.0, (0, 0), seeds, noise=0.1)
+    for c, n, a in zip(clean, noisy, again, strict=True):
+        tracked = np.all(np.isfinite(n["deviation"]), axis=1)
+        off = np.degrees(np.linalg.norm(n["deviation"][tracked, 0:3], axis=1))
+        on = np.degrees(np.linalg.norm(c["deviation"][np.all(np.isfinite(c["deviation"]), axis=1), 0:3], axis=1))
+        assert on.max() < 0.1 and np.median(off) > 0.2
+        np.testing.assert_array_equal(n["obs"], a["obs"])
+        margin = PlanLibrary.load(library)
+        expert = ExpertPolicy.for_env(gym.make("TwinBody-v0"), library=margin, terminal=margin.terminal)
+        replay = [expert.predict(o, episode_start=np.array([k == 0]))[0] for k, o in enumerate(n["obs"])]
+        np.testing.assert_allclose(replay, n["label"], atol=1e-6)
+
+
 def test_an_interrupted_run_resumes_without_redoing_a_finished_round(tmp_path: Path, tiny_run: DAggerRun) -> None:
     config = DAggerConfig(rounds=2, **TINY)
     first = DAggerRun(config, tmp_path, progress=False)
@@ -156,6 +176,7 @@ def test_the_labeller_of_a_margin_library_flies_its_stored_plans(tmp_path: Path)
         (["--drops", "0"], r"drops must be a positive integer"),
         (["--hidden", "64,x"], r"--hidden must be comma-separated integers, got '64,x'"),
         (["--torch-threads", "0"], r"torch_threads must be a positive integer, got 0"),
+        (["--action-noise", "-0.1"], r"action_noise must be in \[0, 1\] \(units of tau_max\), got -0.1"),
         (["--resume", "nowhere"], r"nowhere is not a DAgger run folder"),
     ],
 )

@@ -156,3 +156,73 @@ def test_noisy_rates_at_release_are_read_as_a_release_at_rest() -> None:
     assert expert.released_at_rest[0] and expert.plans[0].solution.zero_momentum
     with pytest.raises(ValueError, match="rest_tolerance must be a finite number >= 0, got -1"):
         ExpertPolicy(rest_tolerance=-1)
+
+
+def test_the_constraint_layout_is_the_nlps_order() -> None:
+    """``constraint_layout`` names the blocks of ``g`` as the NLP states them: evaluated at a random
+    point, the initial-state block is the first node, the torque block the torques (column by
+    column) and the hinge blocks the hinge angles at the nodes, for both models."""
+    import casadi as ca
+
+    from twinbody_gym.ocp.problem import TerminalSet, Weights
+    from twinbody_gym.ocp.transcription import Transcription, constraint_layout
+    from twinbody_gym.params import TwinBodyParams
+
+    transcription = Transcription(TwinBodyParams(), Weights())
+    rng = np.random.default_rng(0)
+    terminal_sizes = set()
+    for at_rest in (True, False):
+        nlp = transcription.nlp(4, True, False, at_rest, True, TerminalSet())
+        opti = nlp.opti
+        x, p = rng.normal(size=opti.nx), rng.normal(size=opti.np)
+        g = np.asarray(ca.Function("g", [opti.x, opti.p], [opti.g])(x, p)).ravel()
+        X, U = (np.asarray(v) for v in ca.Function("xu", [opti.x], [nlp.X, nlp.U])(x))
+        layout = constraint_layout(X.shape[0], 4)
+        assert np.allclose(g[layout["initial"]], X[:, 0])
+        assert np.allclose(g[layout["torque"]], U.ravel(order="F"))
+        assert np.allclose(g[layout["hinge1"]], X[4]) and np.allclose(g[layout["hinge2"]], X[5])
+        terminal_sizes.add(len(g) - layout["terminal"].start)
+    assert len(terminal_sizes) == 1  # the terminal set's constraints do not depend on the model
+
+
+def test_shifted_duals_keep_their_own_grid_and_refuse_what_does_not_fit() -> None:
+    from twinbody_gym.ocp.problem import DualStart
+    from twinbody_gym.ocp.transcription import constraint_layout, shifted_duals
+
+    nx, n, terminal = 11, 6, 13
+    dts = np.full(n, 0.02)
+    ng = constraint_layout(nx, n)["terminal"].start + terminal
+    lam = np.random.default_rng(1).normal(size=ng)
+    start = DualStart(np.r_[0.0, np.cumsum(dts)], lam, nx)
+    assert np.allclose(shifted_duals(start, dts, nx, ng), lam)
+    # 40 ms later, two intervals fewer: each block is the old one from its third entry on.
+    moved = shifted_duals(DualStart(start.t - 0.04, lam, nx), dts[:-2], nx, ng - 2 * (nx + 4))
+    old, new = constraint_layout(nx, n), constraint_layout(nx, n - 2)
+    assert np.allclose(moved[new["torque"]], lam[old["torque"]][4:])
+    assert np.allclose(moved[new["hinge1"]], lam[old["hinge1"]][2:])
+    assert np.allclose(moved[new["initial"]], lam[old["dynamics"]][nx : 2 * nx])
+    assert np.allclose(moved[new["terminal"]], lam[old["terminal"]])
+    assert shifted_duals(start, dts, 8, ng) is None  # another model
+    assert shifted_duals(start, dts, nx, ng + 1) is None  # another terminal set
+    assert shifted_duals(DualStart(start.t, np.full(ng, np.nan), nx), dts, nx, ng) is None
+
+
+def test_a_replan_continued_from_its_predecessors_multipliers_converges_sooner() -> None:
+    """Mid-fall, with a motor lag the plan does not know: re-planned at step 10, then at step 15
+    from that plan's torques, IPOPT takes 20 iterations; from its torques and its multipliers, 13,
+    to the same optimum (library drop 1,000,000,003; no time budget, so the counts are the
+    machine's neither)."""
+    env = gym.make("TwinBody-v0", motor_time_constant=0.01)
+    expert = ReplanningExpert.for_env(env, replan_budget=30.0, first_plan_budget=None, replan_period=10.0)
+    obs, _ = env.reset(seed=1_000_000_003)
+    for k in range(15):
+        action, _ = expert.predict(obs, episode_start=np.array([k == 0]))
+        obs, *_ = env.step(action)
+        if k == 9:
+            earlier = expert.replan(obs, 0, expert.replanner)
+    cold = expert.replan(obs, 0, expert.replanner, start=earlier)
+    warm = expert.replan(obs, 0, expert.replanner, start=earlier, duals=True)
+    assert earlier.solution.status == cold.solution.status == warm.solution.status == "optimal"
+    assert warm.solution.iterations < cold.solution.iterations - 3
+    assert warm.solution.cost == pytest.approx(cold.solution.cost, rel=1e-6)
+    assert not expert.replans  # replan() leaves the expert's own plans and records alone

@@ -38,7 +38,7 @@ from twinbody_gym.goals import target_from_vector
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.library import DEFAULT_LIBRARIES, PlanLibrary
 from twinbody_gym.observation import Obs
-from twinbody_gym.ocp import LandingOCP, Solution, TerminalSet, Weights
+from twinbody_gym.ocp import DualStart, LandingOCP, Solution, TerminalSet, Weights
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.posture import Array
 from twinbody_gym.targets import Target
@@ -174,23 +174,30 @@ class ExpertPolicy:
         actions = np.array([self._act(i, o, bool(s)) for i, (o, s) in enumerate(zip(batch, starts))], dtype=np.float32)
         return (actions if obs.ndim > 1 else actions[0]), state
 
-    def replan(self, obs: Array, index: int = 0, ocp: LandingOCP | None = None) -> Plan:
+    def replan(
+        self, obs: Array, index: int = 0, ocp: LandingOCP | None = None, start: Plan | None = None, duals: bool = False
+    ) -> Plan:
         """A new plan from the state of ``obs`` (a moment of the flight, not only the release), warm-
-        started from the rest of index ``index``'s current plan where it has one, solved by ``ocp``
-        (default the expert's own). The expert's own plans stay as they are: this is the label a
-        re-planning expert would give, ``replan(obs).u_ref[0]``.
+        started from the rest of ``start`` (default: index ``index``'s current plan, where it has
+        one), solved by ``ocp`` (default the expert's own); with ``duals``, IPOPT starts from
+        ``start``'s multipliers too, where they fit (:class:`~twinbody_gym.ocp.problem.DualStart`).
+        The expert's own plans stay as they are: this is the label a re-planning expert would give,
+        ``replan(obs).u_ref[0]``.
         """
         ocp = ocp or self.ocp
         t = self._time_since_release(obs)
-        warm = None
-        plan = self.plans.get(index)
+        warm, dual_start = None, None
+        plan = start or self.plans.get(index)
         if plan is not None:
             h = self.control_period
             dts = ocp.horizon(self._equivalent_height(obs))
             middle = np.cumsum(dts) - 0.5 * dts  # interval midpoints after now
             k = np.round((t - plan.solution.t[0]) / h).astype(int) + np.floor(middle / h).astype(int)
             warm = [plan.u_ref[np.clip(k, 0, len(plan.u_ref) - 1)] * self.params.tau_max]
-        return self._plan(np.asarray(obs, dtype=float), t, warm, ocp, index)
+            old = plan.solution.duals
+            if duals and old is not None:  # its nodes on the new plan's clock, which starts now
+                dual_start = dataclasses.replace(old, t=old.t + plan.solution.t[0] - t)
+        return self._plan(np.asarray(obs, dtype=float), t, warm, ocp, index, dual_start)
 
     def compile(self) -> float:
         """With ``jit``, compile the solver's dynamics before the clock runs; returns the seconds."""
@@ -297,6 +304,7 @@ class ExpertPolicy:
         warm_start: list[Array] | None = None,
         ocp: LandingOCP | None = None,
         index: int = 0,
+        duals: DualStart | None = None,
     ) -> Plan:
         ocp = ocp or self.ocp
         x0 = self._state_from_obs(obs)
@@ -311,7 +319,7 @@ class ExpertPolicy:
         else:  # released with spin: the library's drops at rest near it are starts; in flight, no
             like = at_rest if t < 1e-9 else None
             zero_momentum = self.released_at_rest.get(index)
-            solution = ocp.solve_state(x0, height, target, warm_start, like, zero_momentum)
+            solution = ocp.solve_state(x0, height, target, warm_start, like, zero_momentum, duals)
         solution = dataclasses.replace(solution, t=solution.t + t)  # the plan's clock: time since release
         # The optimal torques at the env's rate (each shooting interval spans whole control periods).
         h = self.control_period

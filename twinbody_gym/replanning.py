@@ -34,11 +34,17 @@ from twinbody_gym.posture import Array
 #: Residuals within this (rad, or rad/s) of each other are equal: an optimal plan ends on the terminal
 #: set's boundary, and its rollout at the control rate lands a fraction of a degree on either side.
 ROLLOUT_TOLERANCE = math.radians(1.0)
-#: The defaults: a plan at release within 2 s, a re-plan every 50 ms with 30 ms for its NLP (the
-#: rest of a re-plan, two rollouts and the TVLQR gains, takes a few milliseconds more).
-FIRST_PLAN_BUDGET = 2.0
+#: The defaults: the plan at release's NLPs within 1.8 s, a re-plan every 50 ms with 30 ms for its
+#: NLP (the rest of a re-plan, two rollouts and the TVLQR gains, takes a few milliseconds more). The
+#: first decision takes more than its NLPs (the plan's rollout and gains, the last IPOPT iteration):
+#: with 2.0 s its p95 was 2.15 s (0.13.0's robustness table), over the 2 s the expert is allowed.
+FIRST_PLAN_BUDGET = 1.8
 REPLAN_PERIOD = 0.05
 REPLAN_BUDGET = 0.03
+#: The re-plans' shooting interval (s): twice the first plan's 20 ms, so that an IPOPT iteration
+#: costs about half as much and twice as many fit the budget (the torques still change every
+#: interval; the first plan, with no budget to speak of, keeps its finer grid).
+REPLAN_DT = 0.04
 #: Re-planning stops this many control periods before the horizon: the hold takes over there, and a
 #: plan of one or two intervals has nothing left to choose.
 MIN_REMAINING_STEPS = 3
@@ -80,8 +86,14 @@ class ReplanningExpert(ExpertPolicy):
         replan_budget: wall-clock seconds a re-plan's NLP may spend (IPOPT is stopped then).
         replan_iterations: IPOPT iterations a re-plan may spend (a bound that does not depend on
             the machine; the time budget usually ends it first).
+        replan_dt: the re-plans' shooting interval (s; rounded to whole control periods).
         replanner: a ready solver for the re-plans (its NLPs reused across experts); overrides
-            ``replan_budget`` and ``replan_iterations``.
+            ``replan_budget``, ``replan_iterations`` and ``replan_dt``.
+        dual_warm_start: each re-plan continues the one before it, accepted or not: IPOPT starts
+            from its torques and its multipliers (:class:`~twinbody_gym.ocp.problem.DualStart`)
+            with a small barrier, so that iterations cut short by the budget are not lost (the
+            first re-plan of a drop starts from the current plan's torques alone, as every re-plan
+            does without it).
     """
 
     def __init__(
@@ -93,7 +105,9 @@ class ReplanningExpert(ExpertPolicy):
         first_plan_budget: float | None = FIRST_PLAN_BUDGET,
         replan_budget: float = REPLAN_BUDGET,
         replan_iterations: int = 30,
+        replan_dt: float = REPLAN_DT,
         replanner: LandingOCP | None = None,
+        dual_warm_start: bool = True,
         **kwargs: Any,
     ) -> None:
         if not (isinstance(replan_period, (int, float)) and math.isfinite(replan_period) and replan_period > 0):
@@ -102,13 +116,15 @@ class ReplanningExpert(ExpertPolicy):
             raise ValueError(f"replan_budget must be a finite number of seconds > 0, got {replan_budget!r}")
         if not (isinstance(replan_iterations, int) and replan_iterations > 0):
             raise ValueError(f"replan_iterations must be a positive integer, got {replan_iterations!r}")
+        if not (isinstance(replan_dt, (int, float)) and math.isfinite(replan_dt) and replan_dt > 0):
+            raise ValueError(f"replan_dt must be a finite number of seconds > 0, got {replan_dt!r}")
         super().__init__(params, control_period, time_budget=first_plan_budget, **kwargs)
         self.replan_steps = max(1, round(replan_period / control_period))
         self.replan_period = self.replan_steps * control_period
         self.replanner = replanner or LandingOCP(
             self.params,
             self.ocp.weights,
-            self.ocp.dt,
+            control_period * max(1, round(replan_dt / control_period)),
             control_period,
             terminal=self.ocp.terminal,
             stages=("warm_start",),
@@ -118,7 +134,9 @@ class ReplanningExpert(ExpertPolicy):
         )
         #: Every re-plan so far, over all drops (:meth:`reset` keeps them).
         self.replans: list[Replan] = []
+        self.dual_warm_start = dual_warm_start
         self._tried: dict[int, float] = {}  # per index, the time of its last re-plan
+        self._previous: dict[int, Plan] = {}  # per index, its last re-plan's plan, accepted or not
 
     @property
     def first_plan_budget(self) -> float | None:
@@ -151,6 +169,7 @@ class ReplanningExpert(ExpertPolicy):
         last = self._tried.get(index)
         if last is None or last > t:  # a new drop since
             last = float(plan.solution.t[0])
+            self._previous.pop(index, None)
         h = self.control_period
         k = round((t - plan.solution.t[0]) / h)
         if round((t - last) / h) < self.replan_steps or len(plan.u_ref) - k < MIN_REMAINING_STEPS:
@@ -158,7 +177,12 @@ class ReplanningExpert(ExpertPolicy):
         start = time.perf_counter()
         self._tried[index] = t
         x0 = self._state_from_obs(obs)
-        candidate = self.replan(obs, index, self.replanner)
+        previous = self._previous.get(index) if self.dual_warm_start else None
+        candidate = self.replan(obs, index, self.replanner, start=previous, duals=previous is not None)
+        if np.all(np.isfinite(candidate.u_ref)):
+            self._previous[index] = candidate
+        else:  # nothing to continue from: the next re-plan starts from the current plan again
+            self._previous.pop(index, None)
         residual = self._residual(candidate, candidate.x_ref[-1])
         kept = self._residual(candidate, self.model.simulate(x0, plan.u_ref[k:] * self.params.tau_max, h)[-1])
         # Only a plan that met the set, and ends no farther from it flown from here: IPOPT's unconverged

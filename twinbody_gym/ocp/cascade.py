@@ -32,7 +32,7 @@ from twinbody_gym import posture
 from twinbody_gym.cases import Drop
 from twinbody_gym.ocp import guesses
 from twinbody_gym.ocp.guesses import Guess
-from twinbody_gym.ocp.problem import PSI_TOLERANCE, Solution, TerminalSet
+from twinbody_gym.ocp.problem import PSI_TOLERANCE, DualStart, Solution, TerminalSet
 from twinbody_gym.posture import Array
 from twinbody_gym.targets import Target
 
@@ -61,6 +61,7 @@ class DropProblem:
     plans: list[Solution] = field(default_factory=list)  # every attempt's plan, soft or hard
     like: Drop | None = None  # a drop at rest whose library neighbours are tried (a plan from a state)
     deadline: float = math.inf  # time.perf_counter() at which the time budget is spent
+    duals: DualStart | None = None  # multipliers the warm_start stage's hard problem starts from too
 
     @property
     def n(self) -> int:

@@ -165,6 +165,26 @@ class TerminalSet:
 
 
 @dataclass(frozen=True)
+class DualStart:
+    """The multipliers of an NLP's constraints at its last iterate (:attr:`Solution.duals`), for a
+    later NLP of the same kind to start from (IPOPT warm-started in its duals as well as its primal:
+    :func:`~twinbody_gym.ocp.transcription.shifted_duals`).
+
+    Attributes:
+        t: node times (s) of the NLP they came from, on the clock of the problem they are to start,
+            whose first node is at 0: a plan's own have its nodes' times (``t[0] = 0``); for a
+            re-plan 50 ms later, ``t - 0.05``.
+        lam_g: CasADi's ``lam_g``, in the order of
+            :func:`~twinbody_gym.ocp.transcription.constraint_layout`.
+        nx: its state dimension (8: the zero-momentum model; 11: the full one).
+    """
+
+    t: Array
+    lam_g: Array
+    nx: int
+
+
+@dataclass(frozen=True)
 class Solution:
     """A solved drop (immutable: a changed copy is ``dataclasses.replace(solution, ...)``).
 
@@ -201,6 +221,8 @@ class Solution:
         zero_momentum: whether the drop has zero angular momentum (released at rest), so that the
             success criterion's rate bound applies (and the terminal set's rate bound is imposed).
         drop: the drop, where the plan was made for one (``None`` for a plan made in flight).
+        duals: the multipliers of the NLP's constraints at the attempt's last iterate (``None`` for
+            a plan read from a library): a later re-plan of the same kind may start from them.
     """
 
     status: str
@@ -221,6 +243,7 @@ class Solution:
     attempts: tuple[tuple[str, str, int, str], ...] = ()
     zero_momentum: bool = True
     drop: Drop | None = field(default=None, repr=False)
+    duals: DualStart | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:

@@ -18,8 +18,16 @@ from twinbody_gym.cases import REST_TOLERANCE, Drop
 from twinbody_gym.dynamics import NU
 from twinbody_gym.ocp.cascade import CASCADE, HARD_ONLY_STAGES, STAGES, BudgetSpentError, DropProblem
 from twinbody_gym.ocp.guesses import Guess
-from twinbody_gym.ocp.problem import OPTIMAL_RESIDUAL, Solution, TerminalSet, TorqueGuesses, Weights, horizon_steps
-from twinbody_gym.ocp.transcription import Transcription
+from twinbody_gym.ocp.problem import (
+    OPTIMAL_RESIDUAL,
+    DualStart,
+    Solution,
+    TerminalSet,
+    TorqueGuesses,
+    Weights,
+    horizon_steps,
+)
+from twinbody_gym.ocp.transcription import Transcription, shifted_duals
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.posture import Array
 from twinbody_gym.targets import Target
@@ -156,6 +164,7 @@ class LandingOCP:
         warm_start: Solution | list[Array] | None = None,
         like: Drop | None = None,
         zero_momentum: bool | None = None,
+        duals: DualStart | None = None,
     ) -> Solution:
         """Solve from an analytic-model state ``x0`` (11), as a release from ``height`` (m).
 
@@ -167,11 +176,13 @@ class LandingOCP:
         slightly off make of it), else judged from the rates. ``warm_start`` as in :meth:`solve`,
         on the intervals of :meth:`horizon` ``(height)``. ``like``: a drop at rest whose library
         neighbours the ``"library"`` stage tries (a release with some spin is near the same
-        release at rest, and the library holds drops at rest).
+        release at rest, and the library holds drops at rest). ``duals``: multipliers of an earlier
+        plan of the same kind (a re-plan's previous one) that the ``"warm_start"`` stage's hard
+        problem starts from as well, with a small barrier (ignored where they do not fit).
         """
         x0 = np.asarray(x0, dtype=float)
         at_rest = bool(np.all(np.abs(x0[6:11]) <= REST_TOLERANCE))
-        return self._solve(None, height, target, x0, at_rest, warm_start, like, zero_momentum)
+        return self._solve(None, height, target, x0, at_rest, warm_start, like, zero_momentum, duals)
 
     def _zero_momentum(self, x0: Array) -> bool:
         """Whether the state's angular momentum is that of rates below REST_TOLERANCE."""
@@ -189,6 +200,7 @@ class LandingOCP:
         warm_start: Solution | list[Array] | None,
         like: Drop | None = None,
         zero_momentum: bool | None = None,
+        duals: DualStart | None = None,
     ) -> Solution:
         start = time.perf_counter()
         if zero_momentum is None:
@@ -203,7 +215,9 @@ class LandingOCP:
                 return dataclasses.replace(stored, solve_time=time.perf_counter() - start)
         if isinstance(warm_start, Solution):
             warm_start = [warm_start.tau]
-        p = DropProblem(drop, target, terminal, x0, at_rest, zero_momentum, dts, list(warm_start or []), like=like)
+        p = DropProblem(
+            drop, target, terminal, x0, at_rest, zero_momentum, dts, list(warm_start or []), like=like, duals=duals
+        )
         if self.time_budget is not None:
             p.deadline = start + self.time_budget
         result = None
@@ -248,7 +262,13 @@ class LandingOCP:
             raise BudgetSpentError
         self.transcription.deadline = p.deadline  # where IPOPT is stopped (a time_budget's NLPs)
         t = p.target
-        nlp = self.transcription.nlp(p.n, t.yaw_free, soft, p.at_rest, p.zero_momentum, p.terminal, t.fixes_hinges)
+        kind = (p.n, t.yaw_free, soft, p.at_rest, p.zero_momentum, p.terminal, t.fixes_hinges)
+        nlp = self.transcription.nlp(*kind)
+        lam_g = None
+        if p.duals is not None and stage == "warm_start" and not soft:
+            lam_g = shifted_duals(p.duals, p.dts, len(p.x0), nlp.opti.ng)
+            if lam_g is not None:
+                nlp = self.transcription.nlp(*kind, warm=True)
         opti = nlp.opti
         opti.set_value(nlp.rho, self.soft_weight if rho is None else rho)
         opti.set_value(nlp.x0, p.x0)
@@ -257,6 +277,8 @@ class LandingOCP:
         opti.set_value(nlp.hinge_tgt, p.hinge_tgt)
         opti.set_initial(nlp.X, guess[0].T)
         opti.set_initial(nlp.U, guess[1].T)
+        if lam_g is not None:
+            opti.set_initial(opti.lam_g, lam_g)
         try:
             value = opti.solve_limited().value
         except RuntimeError:  # IPOPT gave up ("Infeasible_Problem_Detected", ...): keep its last iterate
@@ -269,7 +291,8 @@ class LandingOCP:
             X = self.dynamics.expand(X)
         U = np.asarray(value(nlp.U)).reshape(NU, p.n).T
         converged = bool(stats.get("success")) and bool(np.all(np.isfinite(X)) and np.all(np.isfinite(U)))
-        result = self._result(X, U, p, float(value(nlp.cost)), stage, message)
+        duals = DualStart(np.r_[0.0, np.cumsum(p.dts)], np.asarray(value(opti.lam_g), dtype=float).ravel(), len(p.x0))
+        result = dataclasses.replace(self._result(X, U, p, float(value(nlp.cost)), stage, message), duals=duals)
         if converged and not soft and result.residual < OPTIMAL_RESIDUAL:
             result = dataclasses.replace(result, status="optimal")
         p.plans.append(result)

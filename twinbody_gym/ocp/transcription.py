@@ -23,12 +23,20 @@ import casadi as ca
 import numpy as np
 
 from twinbody_gym.dynamics import NU, NX, NZ, TwinBodyDynamics, quat_multiply, quat_to_matrix_sx
-from twinbody_gym.ocp.problem import CLEARANCE_SMOOTHING, LENGTH_SCALE, PSI_TOLERANCE, TerminalSet, Weights
+from twinbody_gym.ocp.problem import CLEARANCE_SMOOTHING, LENGTH_SCALE, PSI_TOLERANCE, DualStart, TerminalSet, Weights
 from twinbody_gym.params import TwinBodyParams
+from twinbody_gym.posture import Array
 
 #: From how many solves in one process ``jit=True`` pays: compiling takes 66 s on the project's
 #: machine (``bench/expert_solve.py`` prints it), then each solve is about 5x faster.
 JIT_MIN_SOLVES = 20
+
+#: A warm-started NLP's initial barrier parameter (IPOPT's ``mu_init``; a cold one starts at 1e-3):
+#: from a primal and dual start near the solution, a large barrier would first push the iterate
+#: off the active bounds it should stay on.
+WARM_MU_INIT = 1e-5
+#: How close to its bounds a warm start may stay (IPOPT's ``warm_start_*_bound_push``).
+WARM_BOUND_PUSH = 1e-6
 
 #: Compiled RK4 steps, by parameters and model: compiling (with the derivatives IPOPT asks for)
 #: takes 66 s (see JIT_MIN_SOLVES), once per process.
@@ -50,6 +58,47 @@ class NLP:
     rho: ca.MX  # weight of the penalty in the soft problem (parameter)
     cost: ca.MX
     stop: ca.Callback | None = None  # the deadline check (kept alive with the NLP)
+
+
+def constraint_layout(nx: int, n: int) -> dict[str, slice]:
+    """Where each block of an NLP's constraints ``g`` sits (the order :meth:`Transcription.nlp` states
+    them): the initial state (``nx``), the dynamics (``nx`` per interval, tying its end node), the
+    torque bounds (2 per interval), the two hinge ranges (one per node each), the terminal set."""
+    out, i = {}, 0
+    for name, size in (("initial", nx), ("dynamics", nx * n), ("torque", 2 * n), ("hinge1", n + 1), ("hinge2", n + 1)):
+        out[name], i = slice(i, i + size), i + size
+    out["terminal"] = slice(i, None)
+    return out
+
+
+def shifted_duals(start: DualStart, dts: Array, nx: int, ng: int) -> Array | None:
+    """``start``'s multipliers moved onto the intervals ``dts`` (s) of an NLP of ``nx`` states and
+    ``ng`` constraints, each block interpolated in time (a node's on node times, an interval's on
+    interval midpoints; the initial state's multiplier is the costate at the first node, as a
+    dynamics multiplier is at its interval's end node), the terminal set's copied. ``None`` where
+    they do not fit: another model, or another terminal set."""
+    m, n = len(start.t) - 1, len(dts)
+    old, new = constraint_layout(start.nx, m), constraint_layout(nx, n)
+    lam = np.asarray(start.lam_g, dtype=float)
+    if start.nx != nx or len(lam) - old["terminal"].start != ng - new["terminal"].start or not np.all(np.isfinite(lam)):
+        return None
+    t_old, t_new = np.asarray(start.t, dtype=float), np.r_[0.0, np.cumsum(dts)]
+    mid_old, mid_new = (t_old[1:] + t_old[:-1]) / 2, (t_new[1:] + t_new[:-1]) / 2
+
+    def interp(query: Array, source: Array, values: Array) -> Array:
+        return np.column_stack([np.interp(query, source, values[:, j]) for j in range(values.shape[1])])
+
+    # Columns of vec(·) are contiguous (CasADi is column-major): row k of the reshape is interval k.
+    costate = np.vstack([lam[old["initial"]], lam[old["dynamics"]].reshape(m, nx)])
+    at_nodes = interp(t_new, t_old, costate)
+    out = np.empty(ng)
+    out[new["initial"]] = at_nodes[0]
+    out[new["dynamics"]] = at_nodes[1:].ravel()
+    out[new["torque"]] = interp(mid_new, mid_old, lam[old["torque"]].reshape(m, 2)).ravel()
+    for block in ("hinge1", "hinge2"):
+        out[new[block]] = np.interp(t_new, t_old, lam[old[block]])
+    out[new["terminal"]] = lam[old["terminal"]]
+    return out
 
 
 class _Deadline(ca.Callback):
@@ -99,7 +148,7 @@ class Transcription:
         self.deadline = math.inf
         self.dynamics = TwinBodyDynamics(params, rk4_substeps=1)
 
-    @lru_cache(maxsize=64)  # noqa: B019  (one NLP per horizon length and problem kind, reused)
+    @lru_cache(maxsize=128)  # noqa: B019  (one NLP per horizon length, problem kind and start, reused)
     def nlp(
         self,
         n: int,
@@ -109,10 +158,13 @@ class Transcription:
         zero_momentum: bool,
         terminal: TerminalSet,
         hinges: bool = False,
+        warm: bool = False,
     ) -> NLP:
         """The NLP of ``n`` intervals: face (``yaw_free``) or orientation target, soft or hard,
         reduced model (``at_rest``) or full, with or without the final rate bound (``zero_momentum``),
-        with the hinge angles free or fixed (``hinges``: the parameter ``hinge_tgt``)."""
+        with the hinge angles free or fixed (``hinges``: the parameter ``hinge_tgt``); ``warm``: IPOPT
+        starts from the given multipliers too (``opti.lam_g``'s initial value, :class:`DualStart`)
+        with a small barrier (:data:`WARM_MU_INIT`)."""
         nx, step = (NZ, self.dynamics.step_zero_momentum) if at_rest else (NX, self.dynamics.step)
         if self.jit:
             step = self.compiled(step)
@@ -192,20 +244,22 @@ class Transcription:
         options: dict[str, object] = {"print_time": False}
         if self.stoppable:
             options["iteration_callback"] = _Deadline(self, opti.nx, opti.ng, opti.np)
-        opti.solver(
-            "ipopt",
-            options,
+        ipopt: dict[str, object] = {
+            "print_level": 0,
+            # The hard problem starts from a converged soft solution or a solved neighbour: it
+            # meets the terminal set within a few dozen iterations or not at all.
+            "max_iter": self.max_iter if soft else min(self.max_iter, 100),
             # A small initial barrier: the start is often near a hinge bound (Case 1: θR2 = -82.6°).
-            {
-                "print_level": 0,
-                # The hard problem starts from a converged soft solution or a solved neighbour: it
-                # meets the terminal set within a few dozen iterations or not at all.
-                "max_iter": self.max_iter if soft else min(self.max_iter, 100),
-                "mu_init": 1e-3,
-                "constr_viol_tol": PSI_TOLERANCE / 10,
-                "sb": "yes",
-            },
-        )
+            "mu_init": 1e-3,
+            "constr_viol_tol": PSI_TOLERANCE / 10,
+            "sb": "yes",
+        }
+        if warm:
+            ipopt["mu_init"] = WARM_MU_INIT
+            ipopt["warm_start_init_point"] = "yes"
+            for push in ("bound_push", "slack_bound_push", "mult_bound_push"):
+                ipopt[f"warm_start_{push}"] = WARM_BOUND_PUSH
+        opti.solver("ipopt", options, ipopt)
         return NLP(opti, X, U, x0, dts, tgt, hinge_tgt, rho, cost, options.get("iteration_callback"))
 
     def _omega_L(self, theta_R: ca.MX, theta_R_dot: ca.MX, m: int) -> ca.MX:
