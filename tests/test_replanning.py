@@ -103,6 +103,7 @@ def test_the_replanning_expert_refuses_bad_settings() -> None:
         ({"replan_period": 0.0}, "replan_period must be a finite number of seconds > 0, got 0.0"),
         ({"replan_budget": -1}, "replan_budget must be a finite number of seconds > 0, got -1"),
         ({"replan_iterations": 0}, "replan_iterations must be a positive integer, got 0"),
+        ({"replan_dt": math.nan}, "replan_dt must be a finite number of seconds > 0, got nan"),
         ({"first_plan_budget": 0}, "time_budget must be a finite number of seconds > 0 or None, got 0"),
     ):
         with pytest.raises(ValueError, match=message):

@@ -41,9 +41,9 @@ ROLLOUT_TOLERANCE = math.radians(1.0)
 FIRST_PLAN_BUDGET = 1.8
 REPLAN_PERIOD = 0.05
 REPLAN_BUDGET = 0.03
-#: The re-plans' shooting interval (s): twice the first plan's 20 ms, so that an IPOPT iteration
-#: costs about half as much and twice as many fit the budget (the torques still change every
-#: interval; the first plan, with no budget to speak of, keeps its finer grid).
+#: The re-plans' shooting interval (s): twice the first plan's 20 ms, half the nodes, so that more
+#: IPOPT iterations fit the budget (continued from the multipliers, 11% of all@1's re-plans are
+#: accepted against 2% on 20 ms; the first plan, with seconds to spend, keeps the finer grid).
 REPLAN_DT = 0.04
 #: Re-planning stops this many control periods before the horizon: the hold takes over there, and a
 #: plan of one or two intervals has nothing left to choose.
