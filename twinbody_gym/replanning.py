@@ -136,7 +136,7 @@ class ReplanningExpert(ExpertPolicy):
         self.replans: list[Replan] = []
         self.dual_warm_start = dual_warm_start
         self._tried: dict[int, float] = {}  # per index, the time of its last re-plan
-        self._previous: dict[int, Plan] = {}  # per index, its last re-plan's plan, accepted or not
+        self._previous: dict[int, Plan] = {}  # per index, its last re-plan's plan, accepted or not (dual_warm_start)
 
     @property
     def first_plan_budget(self) -> float | None:
@@ -179,7 +179,7 @@ class ReplanningExpert(ExpertPolicy):
         x0 = self._state_from_obs(obs)
         previous = self._previous.get(index) if self.dual_warm_start else None
         candidate = self.replan(obs, index, self.replanner, start=previous, duals=previous is not None)
-        if np.all(np.isfinite(candidate.u_ref)):
+        if self.dual_warm_start and np.all(np.isfinite(candidate.u_ref)):
             self._previous[index] = candidate
         else:  # nothing to continue from: the next re-plan starts from the current plan again
             self._previous.pop(index, None)
