@@ -72,6 +72,21 @@ def test_an_impossible_drop_is_reported_infeasible():
     assert np.all(np.isfinite(sol.tau)) and np.abs(sol.tau).max() <= TwinBodyParams().tau_max * (1 + 1e-9)
 
 
+def test_hinge_loops_are_not_tried_for_hinge_goals_whose_soft_plan_ended_out_of_reach():
+    # The impossible drop, asked to land with the hinges at 90° and 0°: its soft plan from rest ends
+    # farther than retry_residual from the set, and the hinge loops, which would cost seconds for
+    # nothing, are not tried; with a looser retry, or without the hinge goal, they are.
+    posture0 = np.array([math.pi, 0.0, 0.0, math.pi / 2, 0.0])
+    hinged = Drop(height=0.3, posture=posture0, target=face_target("back", theta_R=(math.pi / 2, 0.0)))
+    far = LandingOCP(stages=("soft", "loops"), n_loops=1).solve(hinged)
+    assert far.residual >= math.radians(30.0) and [a[:2] for a in far.attempts] == [("soft", "soft")]
+    looser = LandingOCP(stages=("soft", "loops"), n_loops=1, retry_residual=10.0).solve(hinged)
+    assert ("loops", "soft") in [a[:2] for a in looser.attempts]
+    free_hinges = dataclasses.replace(hinged, target=face_target("back"))
+    free = LandingOCP(stages=("soft", "loops"), n_loops=1).solve(free_hinges)
+    assert free.residual >= math.radians(30.0) and ("loops", "soft") in [a[:2] for a in free.attempts]
+
+
 def test_bad_settings_raise():
     with pytest.raises(ValueError, match=r"dt must be a positive multiple of control_period 0\.01, got 0\.015"):
         LandingOCP(dt=0.015)

@@ -9,7 +9,9 @@ The same for every drop, nothing tuned per drop (:data:`CASCADE`, names in :data
    rest, then the hard problem from its solution;
 4. ``continuation``: from the best soft plan so far (or from rest), a 100x stiffer soft problem,
    then the hard problem;
-5. ``loops``: the soft and then the hard problem from hinge loops inside the hinge ranges;
+5. ``loops``: the soft and then the hard problem from hinge loops inside the hinge ranges (for a
+   target that fixes the hinge angles, only where a soft plan came within ``retry_residual`` of
+   the terminal set, or none was made);
 6. ``relaxed`` (face targets): the hard problem with the criterion's thinnest margins
    (:meth:`TerminalSet.relaxed`) from the best soft plan so far (or from rest).
 
@@ -178,6 +180,12 @@ class Loops:
     name = "loops"
 
     def run(self, ocp: LandingOCP, p: DropProblem) -> Solution | None:
+        best = p.best_soft
+        if p.target.fixes_hinges and best is not None and best.residual >= ocp.retry_residual:
+            # With the hinge angles at landing fixed, a soft plan that ends this far says the goal
+            # is out of the fall's reach: loops did not bring one within reach, and cost seconds
+            # (measured on the goal env's report drops, docs/expert.md).
+            return None
         for guess in guesses.hinge_loops(ocp.dynamics, p.x0, p.dts, p.at_rest)[: ocp.n_loops]:
             result = soft_then_hard(ocp, p, self.name, guess)
             if result is not None:
