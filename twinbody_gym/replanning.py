@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from twinbody_gym.expert import ExpertPolicy, Plan
-from twinbody_gym.ocp import LandingOCP
+from twinbody_gym.ocp import LandingOCP, shooting_interval
 from twinbody_gym.posture import Array
 
 #: Residuals within this (rad, or rad/s) of each other are equal: an optimal plan ends on the terminal
@@ -124,7 +124,7 @@ class ReplanningExpert(ExpertPolicy):
         self.replanner = replanner or LandingOCP(
             self.params,
             self.ocp.weights,
-            control_period * max(1, round(replan_dt / control_period)),
+            shooting_interval(control_period, replan_dt),
             control_period,
             terminal=self.ocp.terminal,
             stages=("warm_start",),

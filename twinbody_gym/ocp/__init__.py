@@ -42,7 +42,7 @@ from twinbody_gym.ocp.problem import (
     fall_horizon,
     horizon_steps,
 )
-from twinbody_gym.ocp.solver import LandingOCP
+from twinbody_gym.ocp.solver import LandingOCP, shooting_interval
 from twinbody_gym.ocp.transcription import JIT_MIN_SOLVES
 
 __all__ = [
@@ -64,4 +64,5 @@ __all__ = [
     "fall_horizon",
     "horizon_steps",
     "plot_solution",
+    "shooting_interval",
 ]

@@ -131,6 +131,13 @@ def soft_then_hard(
     return None
 
 
+def soft_beyond_retry(ocp: LandingOCP, p: DropProblem) -> bool:
+    """Whether the best soft plan so far ends ``retry_residual`` or farther from the terminal set
+    (False where none was made): the hard problem cannot be pulled onto the set from there."""
+    best = p.best_soft
+    return best is not None and best.residual >= ocp.retry_residual
+
+
 # ---------------------------------------------------------------------- the stages
 class Stage(Protocol):
     """One start of the cascade: a plan inside the terminal set, or None to go on."""
@@ -169,9 +176,9 @@ class Continuation:
     stiffer = 100.0  # the soft weight, times this
 
     def run(self, ocp: LandingOCP, p: DropProblem) -> Solution | None:
-        best = p.best_soft
-        if best is not None and best.residual >= ocp.retry_residual:
+        if soft_beyond_retry(ocp, p):
             return None
+        best = p.best_soft
         guess = p.rest() if best is None else guesses.from_solution(best, p.at_rest, ocp.params.tau_max)
         return soft_then_hard(ocp, p, self.name, guess, self.stiffer * ocp.soft_weight)
 
@@ -180,8 +187,7 @@ class Loops:
     name = "loops"
 
     def run(self, ocp: LandingOCP, p: DropProblem) -> Solution | None:
-        best = p.best_soft
-        if p.target.fixes_hinges and best is not None and best.residual >= ocp.retry_residual:
+        if p.target.fixes_hinges and soft_beyond_retry(ocp, p):
             # With the hinge angles at landing fixed, a soft plan that ends this far says the goal
             # is out of the fall's reach: loops did not bring one within reach, and cost seconds
             # (measured on the goal env's report drops, docs/expert.md).

@@ -33,6 +33,15 @@ from twinbody_gym.posture import Array
 from twinbody_gym.targets import Target
 
 _BY_NAME = {stage.name: stage for stage in CASCADE}
+#: The default shooting interval (s), before rounding to whole control periods.
+SHOOTING_DT = 0.02
+
+
+def shooting_interval(control_period: float, seconds: float = SHOOTING_DT) -> float:
+    """The whole number of control periods (at least one) closest to ``seconds``: a shooting
+    interval a policy replays exactly."""
+    return control_period * max(1, round(seconds / control_period))
+
 
 class LandingOCP:
     """The TPBVP of Sec. III for any drop, solved by multiple shooting and IPOPT.
@@ -88,7 +97,7 @@ class LandingOCP:
         if not (isinstance(control_period, (int, float)) and math.isfinite(control_period) and control_period > 0):
             raise ValueError(f"control_period must be a finite number > 0 (s), got {control_period!r}")
         if dt is None:
-            dt = control_period * max(1, round(0.02 / control_period))
+            dt = shooting_interval(control_period)
         ratio = dt / control_period
         if not (math.isfinite(dt) and dt > 0 and abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1):
             raise ValueError(f"dt must be a positive multiple of control_period {control_period!r}, got {dt!r}")
@@ -291,8 +300,9 @@ class LandingOCP:
             X = self.dynamics.expand(X)
         U = np.asarray(value(nlp.U)).reshape(NU, p.n).T
         converged = bool(stats.get("success")) and bool(np.all(np.isfinite(X)) and np.all(np.isfinite(U)))
-        duals = DualStart(np.r_[0.0, np.cumsum(p.dts)], np.asarray(value(opti.lam_g), dtype=float).ravel(), len(p.x0))
-        result = dataclasses.replace(self._result(X, U, p, float(value(nlp.cost)), stage, message), duals=duals)
+        result = self._result(X, U, p, float(value(nlp.cost)), stage, message)
+        lam = np.asarray(value(opti.lam_g), dtype=float).ravel()
+        result = dataclasses.replace(result, duals=DualStart(result.t, lam, len(p.x0)))
         if converged and not soft and result.residual < OPTIMAL_RESIDUAL:
             result = dataclasses.replace(result, status="optimal")
         p.plans.append(result)
