@@ -30,6 +30,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch as th
+from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
+from stable_baselines3.sac.policies import Actor
 
 from agents.bc import BCPolicy, TorchPolicy
 from agents.dagger import PRETRAINED_DAGGER, DAggerPolicy
@@ -102,15 +105,37 @@ class ResidualCost(gym.Wrapper):
 
 
 class ResidualPolicy:
-    """A residual SAC model and its base as one policy (stable-baselines3's ``predict``)."""
+    """A residual SAC model and its base as one policy (stable-baselines3's ``predict``).
+
+    A deterministic decision is one pass: the observation becomes one tensor, read by the base and
+    by SAC's actor in one ``torch.inference_mode`` block; SAC's action is its squashed Gaussian's
+    mode ``tanh(μ)``, taken from the actor's ``get_action_dist_params`` without building the
+    distribution. It is the action of the model's own ``predict`` (which checks and converts the
+    observation again) plus the base's, in about 0.6 of their time (``bench/decision_time.py``). A
+    stochastic decision, or an actor of another distribution, goes through the model's ``predict``.
+    """
 
     def __init__(self, base: Any, residual: Any, scale: float) -> None:
         self.base, self.residual, self.scale = base, residual, scale
+        residual.policy.set_training_mode(False)
+        self._one_pass = isinstance(getattr(residual.policy, "actor", None), Actor) and isinstance(
+            residual.policy.actor.action_dist, SquashedDiagGaussianDistribution
+        )
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        a, state = self.residual.predict(observation, state, episode_start, deterministic)
-        b, _ = self.base.predict(observation)
-        return np.clip(b + self.scale * np.asarray(a), -1, 1).astype(np.float32), state
+        if not (deterministic and self._one_pass):
+            a, state = self.residual.predict(observation, state, episode_start, deterministic)
+            b, _ = self.base.predict(observation)
+            return np.clip(b + self.scale * np.asarray(a), -1, 1).astype(np.float32), state
+        obs = np.asarray(observation, dtype=np.float32)
+        batch = th.as_tensor(obs.reshape(-1, obs.shape[-1]))
+        with th.inference_mode():
+            b = self.base(batch).numpy()
+            # The squashed Gaussian's mode, tanh(μ), as SB3's deterministic action, without the distribution.
+            mean, _, _ = self.residual.policy.actor.get_action_dist_params(batch)
+            a = self.residual.policy.unscale_action(th.tanh(mean).numpy())
+        action = np.clip(b + self.scale * a, -1, 1).astype(np.float32)
+        return (action if obs.ndim > 1 else action[0]), state
 
 
 def residual_demonstrations(

@@ -55,10 +55,12 @@ from twinbody_gym.replanning import FIRST_PLAN_BUDGET, ReplanningExpert
 SEED = 3_000_000
 LEVELS = (0.5, 1.0, 2.0)
 POLICY_NAMES = ("expert", "expert_replan", "dagger", "sac", "sac_robust")
-#: The experts, built here on solvers shared by every condition; ``expert_replan_unbounded`` (not in
-#: the default list) is the re-planning expert without its time budgets (the whole cascade at
-#: release, re-plans ended by IPOPT's iteration limit alone): what the budgets cost in landings.
-EXPERTS = ("expert", "expert_replan", "expert_replan_unbounded")
+#: The experts, built here on solvers shared by every condition. Not in the default list:
+#: ``expert_replan_unbounded``, the re-planning expert without its time budgets (the whole cascade at
+#: release, re-plans ended by IPOPT's iteration limit alone), and ``expert_replan_first_unbounded``,
+#: without the first plan's budget only (the plan-once expert's plan at release, then re-plans within
+#: their budget): what each budget costs in landings.
+EXPERTS = ("expert", "expert_replan", "expert_replan_unbounded", "expert_replan_first_unbounded")
 
 
 def conditions(levels: tuple[float, ...] = LEVELS) -> dict[str, Perturbations]:

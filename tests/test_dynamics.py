@@ -118,3 +118,20 @@ def test_step_jacobians_agree_with_finite_differences() -> None:
     np.testing.assert_allclose(A, A_fd, atol=1e-7)
     np.testing.assert_allclose(B, B_fd, rtol=1e-6, atol=1e-7 * np.abs(B_fd).max())
     assert np.abs(A - np.eye(10)).max() > 1e-3 and np.abs(B).max() > 0  # not a trivial map
+
+
+def test_a_compiled_model_flies_the_same_numbers_and_is_compiled_once_per_substeps() -> None:
+    """``jit``: the rollout from compiled code is the interpreted one to the last bit, and models of
+    other RK4 substeps do not share a compiled step (they would integrate differently)."""
+    x0 = TwinBodyDynamics().state_from_posture([0.3, 0.5, 0.4, 0.7, -1.4], [0.5, -0.3, 0.2, 1.0, -2.0])
+    taus = np.random.default_rng(0).uniform(-0.05, 0.05, (30, 2))
+    flights = {}
+    for substeps in (1, 2):
+        plain, compiled = TwinBodyDynamics(rk4_substeps=substeps), TwinBodyDynamics(rk4_substeps=substeps, jit=True)
+        assert plain.numeric(plain.step) is plain.step
+        assert compiled.numeric(compiled.step) is TwinBodyDynamics(rk4_substeps=substeps, jit=True).numeric(
+            compiled.step
+        )
+        flights[substeps] = compiled.simulate(x0, taus, 0.01)
+        np.testing.assert_array_equal(flights[substeps], plain.simulate(x0, taus, 0.01))
+    assert np.abs(flights[1] - flights[2]).max() > 1e-9

@@ -66,6 +66,19 @@ def test_train_and_evaluate_a_residual_run(base_file: Path, tmp_path: Path) -> N
     obs, _ = gym.make("TwinBody-v0").reset(seed=0)
     action, _ = policy.predict(obs)
     assert action.shape == (2,) and np.all(np.abs(action) <= 1)
+    # The one-pass decision is the model's own predict on the base's action, for one observation
+    # and a batch (the actor's mean layer moved off its zero start, so the residual is not nil).
+    with th.no_grad():
+        policy.residual.policy.actor.mu.weight.normal_(0, 1, generator=th.Generator().manual_seed(0))
+    batch = np.stack([gym.make("TwinBody-v0").reset(seed=s)[0] for s in range(8)])
+    for o in (obs, batch):
+        sac, _ = policy.residual.predict(o, deterministic=True)
+        assert np.abs(sac).max() > 0.1
+        expected = np.clip(policy.base.predict(o)[0] + policy.scale * sac, -1, 1)
+        np.testing.assert_allclose(policy.predict(o)[0], expected, atol=1e-6)
+        assert policy.predict(o)[0].shape == expected.shape
+    stochastic = [policy.predict(batch, deterministic=False)[0] for _ in range(2)]
+    assert not np.allclose(*stochastic) and np.all(np.abs(stochastic[0]) <= 1)
 
 
 def test_a_missing_imitation_policy_is_one_line_and_exit_2(tmp_path: Path, capsys) -> None:

@@ -23,6 +23,7 @@ State ``x = [quat_L (4), θR (2), ω_L (3), θ̇R (2)]`` (11 numbers). Everythin
 
 from __future__ import annotations
 
+import tempfile
 from functools import cached_property
 
 import casadi as ca
@@ -36,6 +37,9 @@ from twinbody_gym.posture import Array
 NX = 11  # state size
 NZ = 8  # reduced state size at zero angular momentum: [quat_L, θR, θ̇R]
 NU = 2  # input size
+
+#: Functions compiled to machine code, by parameters, RK4 substeps and name: once per process.
+_JITTED: dict[tuple[TwinBodyParams, int, str], ca.Function] = {}
 
 
 def rx(a: ca.SX) -> ca.SX:
@@ -78,11 +82,30 @@ class TwinBodyDynamics:
         x1 = dyn.simulate(x0, taus, dt=0.01)       # piecewise-constant torques (N·m)
     """
 
-    def __init__(self, params: TwinBodyParams | None = None, rk4_substeps: int = 2) -> None:
+    def __init__(self, params: TwinBodyParams | None = None, rk4_substeps: int = 2, jit: bool = False) -> None:
         self.params = params or TwinBodyParams()
         if rk4_substeps < 1:
             raise ValueError(f"rk4_substeps must be >= 1, got {rk4_substeps!r}")
         self.rk4_substeps = rk4_substeps
+        #: Numbers from compiled code (:meth:`numeric`): :meth:`simulate`, and what asks ``numeric``.
+        self.jit = jit
+
+    def compiled(self, f: ca.Function) -> ca.Function:
+        """``f``, one of this model's functions, compiled to machine code with the system's C
+        compiler (``-O1``; its derivatives too, when asked for), once per process for these
+        parameters and RK4 substeps. The same numbers in a fraction of the time per call; CasADi
+        compiles at the first call."""
+        key = (self.params, self.rk4_substeps, f.name())
+        if key not in _JITTED:
+            syms = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+            jit_options = {"flags": ["-O1"], "verbose": False, "directory": tempfile.gettempdir()}
+            options = {"jit": True, "compiler": "shell", "jit_options": jit_options}
+            _JITTED[key] = ca.Function(f"{f.name()}_jit", syms, f.call(syms), f.name_in(), f.name_out(), options)
+        return _JITTED[key]
+
+    def numeric(self, f: ca.Function) -> ca.Function:
+        """``f`` to evaluate on numbers: :meth:`compiled` with ``jit``, else ``f`` itself."""
+        return self.compiled(f) if self.jit else f
 
     # ------------------------------------------------------------------ the model
     @cached_property
@@ -275,8 +298,9 @@ class TwinBodyDynamics:
         taus = np.atleast_2d(np.asarray(taus, dtype=float))
         dts = np.broadcast_to(np.asarray(dt, dtype=float), (len(taus),))
         xs = [np.asarray(x0, dtype=float)]
+        step = self.numeric(self.step)
         for tau, h in zip(taus, dts):
-            x = np.asarray(self.step(xs[-1], tau, h)).ravel()
+            x = np.asarray(step(xs[-1], tau, h)).ravel()
             x[0:4] /= np.linalg.norm(x[0:4])  # keep the quaternion on the unit sphere
             xs.append(x)
         return np.array(xs)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,7 +34,7 @@ import numpy as np
 
 from twinbody_gym import posture
 from twinbody_gym.cases import REST_TOLERANCE, Drop
-from twinbody_gym.dynamics import TwinBodyDynamics
+from twinbody_gym.dynamics import NX, TwinBodyDynamics
 from twinbody_gym.goals import target_from_vector
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.library import DEFAULT_LIBRARIES, PlanLibrary
@@ -70,7 +71,9 @@ class ExpertPolicy:
         env_id: the env whose shipped library ``"default"`` means (default ``TwinBody-v0``'s).
         iteration_budget: IPOPT iterations a plan may spend (see :class:`LandingOCP`); ``None``: the
             whole cascade, as long as it takes.
-        jit: compile the NLP's dynamics to C (pays from about 20 drops in a process).
+        jit: compile the NLP's dynamics to C (pays from about 20 drops in a process), and the
+            expert's own rollouts and TVLQR Jacobians (:meth:`compile`; the Jacobians add 81 s of
+            compiling to the NLP's 214 s on the slower machine that measured 0.16.0).
         time_budget: wall-clock seconds a plan may spend (see :class:`LandingOCP`); ``None``: no limit.
         rest_tolerance: body and hinge rates (rad/s) at a drop's first observation up to which it
             is read as a release at rest (planned as such, with the library, and known to carry no
@@ -118,7 +121,8 @@ class ExpertPolicy:
                 time_budget=time_budget,
             )
         self.ocp = ocp
-        self.model = TwinBodyDynamics(self.params, rk4_substeps=2)
+        # With jit, its rollouts and TVLQR Jacobians are compiled too (re-plans 1.58x faster: bench/replan_speed.py).
+        self.model = TwinBodyDynamics(self.params, rk4_substeps=2, jit=ocp.jit)
         self.plans: dict[int, Plan] = {}
         #: Per index, the tracking error ``δx`` (10) behind its last action; ``None`` once past the
         #: plan's horizon (the hold). How far a state is from the plan its label tracks (DAgger).
@@ -200,8 +204,15 @@ class ExpertPolicy:
         return self._plan(np.asarray(obs, dtype=float), t, warm, ocp, index, dual_start)
 
     def compile(self) -> float:
-        """With ``jit``, compile the solver's dynamics before the clock runs; returns the seconds."""
-        return self.ocp.compile()
+        """With ``jit``, compile the solver's dynamics and the expert's own rollout and TVLQR
+        Jacobians before the clock runs; returns the seconds."""
+        start = time.perf_counter()
+        self.ocp.compile()
+        if self.model.jit:
+            x, tau = np.r_[1.0, np.zeros(NX - 1)], np.zeros(2)
+            for f in (self.model.step, self.model.step_jacobians):
+                self.model.compiled(f)(x, tau, self.control_period)  # CasADi compiles at the first call
+        return time.perf_counter() - start
 
     def reset(self) -> None:
         """Forget all plans."""
@@ -332,7 +343,7 @@ class ExpertPolicy:
         """Backward Riccati recursion of the error dynamics linearised along the reference."""
         n, h, tau_max = len(u_ref), self.control_period, self.params.tau_max
         if n not in self._jacobian_maps:  # building a mapped CasADi function costs more than calling it
-            self._jacobian_maps[n] = self.model.step_jacobians.map(n)
+            self._jacobian_maps[n] = self.model.numeric(self.model.step_jacobians).map(n)
         A, B = self._jacobian_maps[n](x_ref[:-1].T, (u_ref * tau_max).T, h)
         A = np.asarray(A).reshape(10, n, 10).transpose(1, 0, 2)  # the map puts step k in columns 10k..10k+9
         B = np.asarray(B).reshape(10, n, 2).transpose(1, 0, 2) * tau_max  # per normalised torque

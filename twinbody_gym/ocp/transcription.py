@@ -14,7 +14,6 @@ and kind and reused for every drop (:meth:`Transcription.nlp`).
 from __future__ import annotations
 
 import math
-import tempfile
 import time
 from dataclasses import dataclass
 from functools import lru_cache
@@ -38,9 +37,8 @@ WARM_MU_INIT = 1e-5
 #: How close to its bounds a warm start may stay (IPOPT's ``warm_start_*_bound_push``).
 WARM_BOUND_PUSH = 1e-6
 
-#: Compiled RK4 steps, by parameters and model: compiling (with the derivatives IPOPT asks for)
-#: takes 66 s (see JIT_MIN_SOLVES), once per process.
-_JITTED: dict[tuple[TwinBodyParams, str], ca.Function] = {}
+#: Parameters whose RK4 steps are compiled with the derivatives IPOPT asks for (66 s, see
+#: JIT_MIN_SOLVES), once per process.
 _COMPILED: set[TwinBodyParams] = set()  # parameters whose derivatives are compiled too
 
 
@@ -269,13 +267,7 @@ class Transcription:
 
     def compiled(self, step: ca.Function) -> ca.Function:
         """``step`` compiled to machine code, shared by every transcription of these parameters."""
-        key = (self.params, step.name())
-        if key not in _JITTED:
-            x, u, h = (ca.SX.sym(n, step.size1_in(i)) for i, n in enumerate(("x", "tau", "dt")))
-            jit_options = {"flags": ["-O1"], "verbose": False, "directory": tempfile.gettempdir()}
-            options = {"jit": True, "compiler": "shell", "jit_options": jit_options}
-            _JITTED[key] = ca.Function(f"{step.name()}_jit", [x, u, h], [step(x, u, h)], options)
-        return _JITTED[key]
+        return self.dynamics.compiled(step)
 
     def compile(self) -> float:
         """With ``jit``, compile the dynamics and the derivatives IPOPT asks for now, rather than in
