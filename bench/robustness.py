@@ -46,7 +46,7 @@ from agents.registry import POLICIES, PolicyLoadError
 from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.library import PlanLibrary
-from twinbody_gym.ocp import LandingOCP
+from twinbody_gym.ocp import SHOOTING_DT, LandingOCP
 from twinbody_gym.parallel import BackendError, add_backend_arguments, backend_from_args
 from twinbody_gym.perturbations import GROUPS, ROBUST, Perturbations
 from twinbody_gym.replanning import FIRST_PLAN_BUDGET, ReplanningExpert
@@ -57,10 +57,23 @@ LEVELS = (0.5, 1.0, 2.0)
 POLICY_NAMES = ("expert", "expert_replan", "dagger", "sac", "sac_robust")
 #: The experts, built here on solvers shared by every condition. Not in the default list:
 #: ``expert_replan_unbounded``, the re-planning expert without its time budgets (the whole cascade at
-#: release, re-plans ended by IPOPT's iteration limit alone), and ``expert_replan_first_unbounded``,
-#: without the first plan's budget only (the plan-once expert's plan at release, then re-plans within
-#: their budget): what each budget costs in landings.
-EXPERTS = ("expert", "expert_replan", "expert_replan_unbounded", "expert_replan_first_unbounded")
+#: release, re-plans ended by IPOPT's iteration limit alone; its records are 0.10.0's, on the 20 ms
+#: grid re-plans had then), ``expert_replan_first_unbounded``, without the first plan's budget only
+#: (the plan-once expert's plan at release, then re-plans within their budget), and
+#: ``expert_replan_iterations``, as ``expert_replan_unbounded`` on the first plan's 20 ms grid
+#: (``SHOOTING_DT``) instead of the re-plans' 40 ms: what each budget, and the grid, cost in landings.
+EXPERTS = (
+    "expert",
+    "expert_replan",
+    "expert_replan_unbounded",
+    "expert_replan_first_unbounded",
+    "expert_replan_iterations",
+)
+#: Each expert's arguments besides the solvers (the first plan's budget is ``expert_replan``'s alone).
+EXPERT_KWARGS: dict[str, dict[str, float]] = {
+    "expert_replan_unbounded": {"replan_budget": 1e3},
+    "expert_replan_iterations": {"replan_budget": 1e3, "replan_dt": SHOOTING_DT},
+}
 
 
 def conditions(levels: tuple[float, ...] = LEVELS) -> dict[str, Perturbations]:
@@ -96,8 +109,8 @@ def _expert(policy: str, env: gym.Env) -> ExpertPolicy:
         _OCPS[policy].compile()
     if policy == "expert":
         return ExpertPolicy.for_env(env, ocp=_OCPS[policy])
-    unbounded = {"replan_budget": 1e3} if policy == "expert_replan_unbounded" else {}
-    expert = ReplanningExpert.for_env(env, ocp=_OCPS[policy], replanner=_REPLANNERS.get(policy), **unbounded)
+    kwargs = EXPERT_KWARGS.get(policy, {})
+    expert = ReplanningExpert.for_env(env, ocp=_OCPS[policy], replanner=_REPLANNERS.get(policy), **kwargs)
     _REPLANNERS[policy] = expert.replanner
     return expert
 

@@ -42,7 +42,7 @@ from twinbody_gym.ocp.problem import (
     fall_horizon,
     horizon_steps,
 )
-from twinbody_gym.ocp.solver import LandingOCP, shooting_interval
+from twinbody_gym.ocp.solver import SHOOTING_DT, LandingOCP, shooting_interval
 from twinbody_gym.ocp.transcription import JIT_MIN_SOLVES
 
 __all__ = [
@@ -53,6 +53,7 @@ __all__ = [
     "K_LEVELS",
     "LENGTH_SCALE",
     "PSI_TOLERANCE",
+    "SHOOTING_DT",
     "STAGES",
     "STATUSES",
     "DualStart",
