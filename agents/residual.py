@@ -67,6 +67,12 @@ def load_imitation(name: str, sha256: str | None = None) -> TorchPolicy:
     return policy
 
 
+def flown_action(base_action: np.ndarray, residual: np.ndarray, scale: float) -> np.ndarray:
+    """The action flown, ``clip(π_IL(o) + scale · clip(a_RL, -1, 1), -1, 1)``, from the base's
+    action and SAC's (one or a batch)."""
+    return np.clip(base_action + scale * np.clip(residual, -1, 1), -1, 1).astype(np.float32)
+
+
 class ResidualAction(gym.Wrapper):
     """SAC's action as a residual on ``base``: the env flies ``clip(base(o) + scale · a, -1, 1)``."""
 
@@ -84,8 +90,9 @@ class ResidualAction(gym.Wrapper):
         action = np.asarray(action, dtype=np.float32)
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action must be finite, got {action!r}")
-        flown = np.clip(self.base.predict(self._obs)[0] + self.scale * np.clip(action, -1, 1), -1, 1)
-        obs, reward, terminated, truncated, info = self.env.step(flown)
+        obs, reward, terminated, truncated, info = self.env.step(
+            flown_action(self.base.predict(self._obs)[0], action, self.scale)
+        )
         self._obs = obs
         return obs, reward, terminated, truncated, info
 
@@ -126,7 +133,7 @@ class ResidualPolicy:
         if not (deterministic and self._one_pass):
             a, state = self.residual.predict(observation, state, episode_start, deterministic)
             b, _ = self.base.predict(observation)
-            return np.clip(b + self.scale * np.asarray(a), -1, 1).astype(np.float32), state
+            return flown_action(b, np.asarray(a), self.scale), state
         obs = np.asarray(observation, dtype=np.float32)
         batch = th.as_tensor(obs.reshape(-1, obs.shape[-1]))
         with th.inference_mode():
@@ -134,7 +141,7 @@ class ResidualPolicy:
             # The squashed Gaussian's mode, tanh(μ), as SB3's deterministic action, without the distribution.
             mean, _, _ = self.residual.policy.actor.get_action_dist_params(batch)
             a = self.residual.policy.unscale_action(th.tanh(mean).numpy())
-        action = np.clip(b + self.scale * a, -1, 1).astype(np.float32)
+        action = flown_action(b, a, self.scale)
         return (action if obs.ndim > 1 else action[0]), state
 
 

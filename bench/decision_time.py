@@ -26,6 +26,7 @@ import torch as th
 
 import twinbody_gym  # noqa: F401  (registers the envs)
 from agents.registry import POLICIES
+from agents.residual import flown_action
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.rollout import episode
 from twinbody_gym.seeds import VALIDATION_SEED
@@ -54,9 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     ]
 
     def sb3_path(obs: np.ndarray) -> np.ndarray:
-        a, _ = sac.residual.predict(obs, deterministic=True)
-        b, _ = sac.base.predict(obs)
-        return np.clip(b + sac.scale * a, -1, 1)
+        return flown_action(sac.base.predict(obs)[0], sac.residual.predict(obs, deterministic=True)[0], sac.scale)
 
     candidates: dict[str, Callable[[np.ndarray], object]] = {
         "sac (0.15.0: SB3's predict + the prior's)": sb3_path,
