@@ -41,12 +41,13 @@ import gymnasium as gym
 import numpy as np
 
 import twinbody_gym  # noqa: F401  (registers the envs)
+from agents.dagger import LABEL_CLEARANCE
 from agents.evaluation import run_episode, wilson_interval
 from agents.registry import POLICIES, PolicyLoadError
 from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.library import PlanLibrary
-from twinbody_gym.ocp import SHOOTING_DT, LandingOCP
+from twinbody_gym.ocp import SHOOTING_DT, LandingOCP, TerminalSet
 from twinbody_gym.parallel import BackendError, add_backend_arguments, backend_from_args
 from twinbody_gym.perturbations import GROUPS, ROBUST, Perturbations
 from twinbody_gym.replanning import FIRST_PLAN_BUDGET, ReplanningExpert
@@ -61,18 +62,31 @@ POLICY_NAMES = ("expert", "expert_replan", "dagger", "sac", "sac_robust")
 #: grid re-plans had then), ``expert_replan_first_unbounded``, without the first plan's budget only
 #: (the plan-once expert's plan at release, then re-plans within their budget), and
 #: ``expert_replan_iterations``, as ``expert_replan_unbounded`` on the first plan's 20 ms grid
-#: (``SHOOTING_DT``) instead of the re-plans' 40 ms: what each budget, and the grid, cost in landings.
+#: (``SHOOTING_DT``) instead of the re-plans' 40 ms: what each budget, and the grid, cost in landings;
+#: ``expert_margin``, the plan-once expert with plans that end with the R-body 4 mm clear of the
+#: L-body's lowest point (the DAgger labels' margin) instead of 1 mm: where the two experts differ,
+#: it is mostly which body touches first; ``expert_replan_margin``, ``expert_replan_iterations``
+#: with that margin (its first plan's terminal set, which its re-plans keep).
 EXPERTS = (
     "expert",
     "expert_replan",
     "expert_replan_unbounded",
     "expert_replan_first_unbounded",
     "expert_replan_iterations",
+    "expert_margin",
+    "expert_replan_margin",
 )
+#: The experts that plan once.
+PLAN_ONCE = ("expert", "expert_margin")
+#: Each expert's first-plan solver's arguments besides the library, ``jit`` and the time budget.
+OCP_KWARGS: dict[str, dict[str, Any]] = {
+    name: {"terminal": TerminalSet(clearance=LABEL_CLEARANCE)} for name in ("expert_margin", "expert_replan_margin")
+}
 #: Each expert's arguments besides the solvers (the first plan's budget is ``expert_replan``'s alone).
 EXPERT_KWARGS: dict[str, dict[str, float]] = {
     "expert_replan_unbounded": {"replan_budget": 1e3},
     "expert_replan_iterations": {"replan_budget": 1e3, "replan_dt": SHOOTING_DT},
+    "expert_replan_margin": {"replan_budget": 1e3, "replan_dt": SHOOTING_DT},
 }
 
 
@@ -105,9 +119,11 @@ def _expert(policy: str, env: gym.Env) -> ExpertPolicy:
     if policy not in _OCPS:
         library = PlanLibrary.default(base.params, base.dt, base.default_target.face)
         budget = FIRST_PLAN_BUDGET if policy == "expert_replan" else None
-        _OCPS[policy] = LandingOCP(base.params, control_period=base.dt, library=library, jit=True, time_budget=budget)
+        _OCPS[policy] = LandingOCP(
+            base.params, control_period=base.dt, library=library, jit=True, time_budget=budget, **OCP_KWARGS.get(policy, {})
+        )
         _OCPS[policy].compile()
-    if policy == "expert":
+    if policy in PLAN_ONCE:
         return ExpertPolicy.for_env(env, ocp=_OCPS[policy])
     kwargs = EXPERT_KWARGS.get(policy, {})
     expert = ReplanningExpert.for_env(env, ocp=_OCPS[policy], replanner=_REPLANNERS.get(policy), **kwargs)
