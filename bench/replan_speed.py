@@ -29,9 +29,10 @@ from twinbody_gym.ids import ENV_ID
 from twinbody_gym.perturbations import ROBUST
 from twinbody_gym.replanning import ReplanningExpert
 from twinbody_gym.rollout import episode
+from twinbody_gym.seeds import ROBUSTNESS_SEED
 
 #: The drops (``reset(seed=SEED + i)``), those of ``bench/robustness.py``.
-SEED = 3_000_000
+SEED = ROBUSTNESS_SEED
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -51,9 +51,10 @@ from twinbody_gym.ocp import SHOOTING_DT, LandingOCP, TerminalSet
 from twinbody_gym.parallel import BackendError, add_backend_arguments, backend_from_args
 from twinbody_gym.perturbations import GROUPS, ROBUST, Perturbations
 from twinbody_gym.replanning import FIRST_PLAN_BUDGET, ReplanningExpert
+from twinbody_gym.seeds import ROBUSTNESS_SEED
 
 #: Drop i of every condition is reset(seed=SEED + i).
-SEED = 3_000_000
+SEED = ROBUSTNESS_SEED
 LEVELS = (0.5, 1.0, 2.0)
 POLICY_NAMES = ("expert", "expert_replan", "dagger", "sac", "sac_robust")
 #: The experts, built here on solvers shared by every condition. Not in the default list:
