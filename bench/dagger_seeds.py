@@ -11,6 +11,7 @@ report (default ``docs/report/report.json``).
     python bench/dagger_seeds.py --seeds 0,1,2 --runs runs/margin_seeds --json bench/results/dagger_seeds.json
     python bench/dagger_seeds.py --no-clearance --runs runs/dagger_seeds_e40 --json ...  # 0.8.0-0.10.0's recipe
     python bench/dagger_seeds.py --env TwinBody-Goal-v0 --runs runs/goal_dagger_seeds --json bench/results/goal_dagger_seeds.json
+    python bench/dagger_seeds.py --action-noise 0.1 --rounds 2 --beta-decay 1 --runs runs/dart2 --json ...  # two noisy flights a drop
 
 On ``TwinBody-Goal-v0`` the runs train on the goal library, the expert's landings come from
 ``docs/report/goal_report.json``, and each seed's policy also flies Table I's two drops
@@ -68,6 +69,11 @@ def main() -> None:
     parser.add_argument(
         "--action-noise", type=float, default=DAggerConfig().action_noise, help="DART's noise on the flown actions"
     )
+    parser.add_argument("--rounds", type=int, default=DAggerConfig().rounds, help="the recipe's rounds, cloning included")
+    parser.add_argument(
+        "--beta-decay", type=float, default=DAggerConfig().beta_decay,
+        help="the recipe's β_i = BETA_DECAY**i (1: the expert flies every round, DART's repeated noisy flights)",
+    )  # fmt: skip
     parser.add_argument("--workers", type=int, default=None, help="rollout processes of a run that trains")
     parser.add_argument(
         "--as-is", action="store_true",
@@ -88,7 +94,7 @@ def main() -> None:
         margin = {"clearance": None} if args.no_clearance else {}
         config = DAggerConfig(
             env_id=args.env, library=args.library, seed=seed, epochs=args.epochs, workers=args.workers,
-            action_noise=args.action_noise, **margin,
+            action_noise=args.action_noise, rounds=args.rounds, beta_decay=args.beta_decay, **margin,
         )  # fmt: skip
         run = DAggerRun(config, args.runs / f"seed{seed}", progress=False)
         if not args.as_is:
@@ -144,6 +150,8 @@ def main() -> None:
         "epochs": args.epochs,
         "clearance": config.clearance,
         "action_noise": config.action_noise,
+        "rounds": config.rounds,
+        "beta_decay": config.beta_decay,
         "library": args.library,
         "episodes": len(drops),
         "expert_landed": expert_landed,
