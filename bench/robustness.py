@@ -79,11 +79,13 @@ EXPERTS = (
 )
 #: The experts that plan once.
 PLAN_ONCE = ("expert", "expert_margin")
-#: Each expert's first-plan solver's arguments besides the library, ``jit`` and the time budget.
+#: Each expert's first-plan solver's arguments besides the library and ``jit`` (none: the defaults,
+#: no time budget).
 OCP_KWARGS: dict[str, dict[str, Any]] = {
-    name: {"terminal": TerminalSet(clearance=LABEL_CLEARANCE)} for name in ("expert_margin", "expert_replan_margin")
+    "expert_replan": {"time_budget": FIRST_PLAN_BUDGET},
+    **{name: {"terminal": TerminalSet(clearance=LABEL_CLEARANCE)} for name in ("expert_margin", "expert_replan_margin")},
 }
-#: Each expert's arguments besides the solvers (the first plan's budget is ``expert_replan``'s alone).
+#: Each expert's arguments besides the solvers.
 EXPERT_KWARGS: dict[str, dict[str, float]] = {
     "expert_replan_unbounded": {"replan_budget": 1e3},
     "expert_replan_iterations": {"replan_budget": 1e3, "replan_dt": SHOOTING_DT},
@@ -119,10 +121,7 @@ def _expert(policy: str, env: gym.Env) -> ExpertPolicy:
     base = env.unwrapped
     if policy not in _OCPS:
         library = PlanLibrary.default(base.params, base.dt, base.default_target.face)
-        budget = FIRST_PLAN_BUDGET if policy == "expert_replan" else None
-        _OCPS[policy] = LandingOCP(
-            base.params, control_period=base.dt, library=library, jit=True, time_budget=budget, **OCP_KWARGS.get(policy, {})
-        )
+        _OCPS[policy] = LandingOCP(base.params, control_period=base.dt, library=library, jit=True, **OCP_KWARGS.get(policy, {}))
         _OCPS[policy].compile()
     if policy in PLAN_ONCE:
         return ExpertPolicy.for_env(env, ocp=_OCPS[policy])
