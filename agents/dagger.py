@@ -77,6 +77,7 @@ from twinbody_gym.library.build import build, check_clearance
 from twinbody_gym.observation import Obs
 from twinbody_gym.ocp import JIT_MIN_SOLVES
 from twinbody_gym.parallel import map_chunks
+from twinbody_gym.params import VERTEX_SIGNS, TwinBodyParams, half_sizes, plate_vertices
 from twinbody_gym.rollout import episode
 from twinbody_gym.seeds import VALIDATION_SEED
 from twinbody_gym.symmetry import mirror_action, mirror_observation
@@ -105,19 +106,49 @@ class DAggerError(ValueError):
 FEATURES = 3 + 3 + 9 + 1 + 3 + 3 + 2 + 2 + 3
 #: Length of :func:`features` of ``TwinBody-Goal-v0``'s flat observation (35): the goal's hinges added.
 GOAL_FEATURES = FEATURES + 1 + 2 + 2
+#: Features added by ``vertex_heights``: one height per R-body vertex (:func:`vertex_heights`).
+VERTEX_FEATURES = len(VERTEX_SIGNS)
+
+_NOMINAL = TwinBodyParams()
+_R_VERTICES = th.as_tensor(plate_vertices(_NOMINAL), dtype=th.float32)  # (8, 3), R frame
+_HALF_SIZES = th.as_tensor(half_sizes(_NOMINAL), dtype=th.float32)
+_COM = th.tensor([0.0, _NOMINAL.com_offset, 0.0])  # L's CoM to the joint (L frame), the joint to R's CoM (R frame)
 
 
-def features(obs: th.Tensor) -> th.Tensor:
+def vertex_heights(obs: th.Tensor) -> th.Tensor:
+    """Heights (m) of the R-body's 8 vertices above the L-body's lowest point, ``(n, ≥32) -> (n, 8)``,
+    of the nominal body at the observed posture (:func:`twinbody_gym.goals.face_clearance` is their
+    minimum): all positive means the L-body would touch the ground first if it landed now.
+
+    The contact rule turns on their minimum at touchdown, and a learner that lands within a few
+    millimetres of its labels' plans misses mostly by the R-body touching first (``docs/results.md``);
+    the network is given them instead of having to learn the geometry to a millimetre.
+    """
+    up = obs[:, Obs.R_L].reshape(-1, 3, 3)[:, 2, :]  # the world's up in the L frame
+    t1, t2 = obs[:, Obs.theta_R.start], obs[:, Obs.theta_R.start + 1]
+    c1, s1, c2, s2 = th.cos(t1), th.sin(t1), th.cos(t2), th.sin(t2)
+    zero, one = th.zeros_like(t1), th.ones_like(t1)
+    rx = th.stack([one, zero, zero, zero, c1, -s1, zero, s1, c1], 1).reshape(-1, 3, 3)
+    ry = th.stack([c2, zero, s2, zero, one, zero, -s2, zero, c2], 1).reshape(-1, 3, 3)
+    R_LR = rx @ ry  # Eq. (3)
+    com, corners, half = (c.to(obs.dtype) for c in (_COM, _R_VERTICES, _HALF_SIZES))
+    vertices = (com + R_LR @ com)[:, None, :] + corners @ R_LR.transpose(1, 2)  # from L's CoM, L frame
+    return (vertices @ up[:, :, None])[..., 0] + (up.abs() @ half)[:, None]
+
+
+def features(obs: th.Tensor, with_vertex_heights: bool = False) -> th.Tensor:
     """Inputs of the policy network, ``(n, 32) -> (n, FEATURES)`` or, for the goal env's flat
-    observation, ``(n, 35) -> (n, GOAL_FEATURES)``, unchanged by a turn of the drop about the
-    vertical (of the L-body and, for an orientation target, of the target with it):
+    observation, ``(n, 35) -> (n, GOAL_FEATURES)`` (``VERTEX_FEATURES`` more of each
+    ``with_vertex_heights``), unchanged by a turn of the drop about the vertical (of the L-body and,
+    for an orientation target, of the target with it):
 
     ``g_L`` (the world's up in the L frame, the last row of ``R_L``), ``n_L`` (the L-body normal
     that the target puts down, ``-R_target`` last row), ``R_Lᵀ R_target`` (orientation targets
     only; zeros for a face target, which is free about the vertical), the yaw-free flag, ``ω_L``,
     ``ω_R``, ``θR``, ``θ̇R``, the height, vertical speed and time to landing; from a goal's
     observation also the hinges-fixed flag, the goal's hinge angles and their distance from the
-    present ones ``θR* - θR`` (zeros where the goal leaves the hinges free).
+    present ones ``θR* - θR`` (zeros where the goal leaves the hinges free); ``with_vertex_heights``,
+    last, the R-body's vertex heights above the L-body's lowest point (:func:`vertex_heights`).
     """
     R_L = obs[:, Obs.R_L].reshape(-1, 3, 3)
     R_t = obs[:, Obs.R_target].reshape(-1, 3, 3)
@@ -140,24 +171,35 @@ def features(obs: th.Tensor) -> th.Tensor:
             obs[:, Obs.theta_R_dot],
             obs[:, Obs.com_height : Obs.time_to_landing + 1],
             *goal,
+            *([vertex_heights(obs)] if with_vertex_heights else []),
         ],
         dim=1,
     )
 
 
 class DAggerPolicy(BCPolicy):
-    """``a = tanh(MLP((features(o) - μ) / σ))``; ``μ, σ`` are the features' statistics on round 0."""
+    """``a = tanh(MLP((features(o) - μ) / σ))``; ``μ, σ`` are the features' statistics on round 0.
+
+    The width of the network's input says which :func:`features` it was trained on, so files of
+    every version load as they were made.
+    """
 
     KIND = "dagger"
     LABEL = "DAgger"
 
     @property
+    def with_vertex_heights(self) -> bool:
+        """Whether its inputs end with :func:`vertex_heights` (``DAggerConfig.vertex_heights``)."""
+        return self.obs_mean.shape[-1] in (FEATURES + VERTEX_FEATURES, GOAL_FEATURES + VERTEX_FEATURES)
+
+    @property
     def obs_size(self) -> int:
         """The observation it flies: the goal env's flat one (35) if it was trained there, else 32."""
-        return Obs.flat_goal_size if self.obs_mean.shape[-1] == GOAL_FEATURES else Obs.size
+        width = self.obs_mean.shape[-1] - (VERTEX_FEATURES if self.with_vertex_heights else 0)
+        return Obs.flat_goal_size if width == GOAL_FEATURES else Obs.size
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
-        return th.tanh(self.net((features(obs) - self.obs_mean) / self.obs_std))
+        return th.tanh(self.net((features(obs, self.with_vertex_heights) - self.obs_mean) / self.obs_std))
 
 
 # ---------------------------------------------------------------------- configuration
@@ -188,6 +230,9 @@ class DAggerConfig:
     #: Every labelled step also as its mirror image.
     mirror: bool = True
     hidden: list[int] = field(default_factory=lambda: [512, 512, 512])
+    #: The R-body's vertex heights above the L-body's lowest point among the network's inputs
+    #: (:func:`vertex_heights`).
+    vertex_heights: bool = False
     #: Epochs of the round-0 fit; round i makes ``max(1, round(epochs / (i + 1)))`` passes over its
     #: i + 1 rounds of data, about the same work each round. Learning rate cosine from lr to lr_final.
     #: 40 since 0.8.0: over three seeds 52.0% of the report drops against 48.3% with 20
@@ -250,8 +295,8 @@ class DAggerConfig:
     def from_dict(cls, values: dict[str, Any]) -> DAggerConfig:
         """A configuration as :meth:`to_dict` wrote it; one of 0.10.0 or before has no ``clearance``:
         its labels tracked the library's own plans; one of 0.13.0 or before no ``action_noise``: its
-        flights had none."""
-        return cls(**{"clearance": None, "action_noise": 0.0, **values})
+        flights had none; one of 0.16.0 or before no ``vertex_heights``: its network had none."""
+        return cls(**{"clearance": None, "action_noise": 0.0, "vertex_heights": False, **values})
 
     @classmethod
     def read(cls, path: Path) -> DAggerConfig:
@@ -496,7 +541,7 @@ class DAggerRun:
             x, y = np.concatenate([x, mirror_observation(x)]), np.concatenate([y, mirror_action(y)])
         x_t = th.as_tensor(x, dtype=th.float32)
         if i == 0:
-            f = features(x_t).numpy()
+            f = features(x_t, cfg.vertex_heights).numpy()
             meta = {"env_id": cfg.env_id, "library": cfg.library, "drops": len(self.seeds)}
             th.manual_seed(cfg.seed)  # the initial weights
             policy = DAggerPolicy(f.mean(0), np.maximum(f.std(0), 1e-3), cfg.hidden, meta)
@@ -533,6 +578,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )  # fmt: skip
     parser.add_argument("--no-clearance", action="store_true", help="the library's plans as they are (1 mm)")
     parser.add_argument("--no-mirror", action="store_true", help="do not add the mirror images")
+    parser.add_argument(
+        "--vertex-heights", action="store_true", help="the R-body's vertex heights among the network's inputs"
+    )
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--workers", type=int, default=None, help="rollout processes (default: one per core)")
     parser.add_argument("--torch-threads", type=int, default=None, help="threads of the fits (default 1)")
@@ -555,6 +603,8 @@ def config_from_args(args: argparse.Namespace) -> DAggerConfig:
             raise DAggerError(f"--hidden must be comma-separated integers, got {args.hidden!r}") from None
     if args.no_mirror:
         values["mirror"] = False
+    if args.vertex_heights:
+        values["vertex_heights"] = True
     if args.no_clearance or args.clearance is not None:
         values["clearance"] = None if args.no_clearance else args.clearance
     return DAggerConfig(**values)

@@ -42,10 +42,10 @@ class DAggerEnsemble(TorchPolicy):
             raise ValueError(f"an ensemble needs at least two members, got {len(members)}")
         first = members[0]
         for m in members[1:]:
-            if m.hidden != first.hidden or m.obs_size != first.obs_size:
+            if m.hidden != first.hidden or m.obs_mean.shape != first.obs_mean.shape:
                 raise ValueError(
                     f"ensemble members differ: hidden {first.hidden} / {m.hidden}, "
-                    f"observations {first.obs_size} / {m.obs_size}"
+                    f"features {first.obs_mean.shape[-1]} / {m.obs_mean.shape[-1]}"
                 )
         self.members = nn.ModuleList(members)
         self.hidden = list(first.hidden)
@@ -68,7 +68,7 @@ class DAggerEnsemble(TorchPolicy):
         return self.members[0].obs_size
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
-        z = (features(obs)[None] - self.stacked_mean) / self.stacked_std  # (members, n, features)
+        z = (features(obs, self.members[0].with_vertex_heights)[None] - self.stacked_mean) / self.stacked_std
         for j in range(self.layers):
             z = th.baddbmm(getattr(self, f"stacked_b{j}"), z, getattr(self, f"stacked_w{j}"))
             if j < self.layers - 1:

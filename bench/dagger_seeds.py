@@ -12,6 +12,7 @@ report (default ``docs/report/report.json``).
     python bench/dagger_seeds.py --no-clearance --runs runs/dagger_seeds_e40 --json ...  # 0.8.0-0.10.0's recipe
     python bench/dagger_seeds.py --env TwinBody-Goal-v0 --runs runs/goal_dagger_seeds --json bench/results/goal_dagger_seeds.json
     python bench/dagger_seeds.py --action-noise 0.1 --rounds 2 --beta-decay 1 --runs runs/dart2 --json ...  # two noisy flights a drop
+    python bench/dagger_seeds.py --action-noise 0.1 --rounds 2 --beta-decay 1 --vertex-heights --runs runs/vh --json ...
 
 On ``TwinBody-Goal-v0`` the runs train on the goal library, the expert's landings come from
 ``docs/report/goal_report.json``, and each seed's policy also flies Table I's two drops
@@ -74,6 +75,9 @@ def main() -> None:
         "--beta-decay", type=float, default=DAggerConfig().beta_decay,
         help="the recipe's β_i = BETA_DECAY**i (1: the expert flies every round, DART's repeated noisy flights)",
     )  # fmt: skip
+    parser.add_argument(
+        "--vertex-heights", action="store_true", help="the R-body's vertex heights among the network's inputs"
+    )
     parser.add_argument("--workers", type=int, default=None, help="rollout processes of a run that trains")
     parser.add_argument(
         "--as-is", action="store_true",
@@ -94,7 +98,8 @@ def main() -> None:
         margin = {"clearance": None} if args.no_clearance else {}
         config = DAggerConfig(
             env_id=args.env, library=args.library, seed=seed, epochs=args.epochs, workers=args.workers,
-            action_noise=args.action_noise, rounds=args.rounds, beta_decay=args.beta_decay, **margin,
+            action_noise=args.action_noise, rounds=args.rounds, beta_decay=args.beta_decay,
+            vertex_heights=args.vertex_heights, **margin,
         )  # fmt: skip
         run = DAggerRun(config, args.runs / f"seed{seed}", progress=False)
         if not args.as_is:
@@ -152,6 +157,7 @@ def main() -> None:
         "action_noise": config.action_noise,
         "rounds": config.rounds,
         "beta_decay": config.beta_decay,
+        "vertex_heights": config.vertex_heights,
         "library": args.library,
         "episodes": len(drops),
         "expert_landed": expert_landed,

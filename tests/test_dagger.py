@@ -20,10 +20,12 @@ from agents.sac import SACConfig
 from agents.shipped import PRETRAINED_GOAL_DAGGER
 from twinbody_gym import posture
 from twinbody_gym.expert import ExpertPolicy
+from twinbody_gym.goals import face_clearance
 from twinbody_gym.ids import GOAL_ENV_ID
 from twinbody_gym.library import DEFAULT_LIBRARIES, DEFAULT_LIBRARY, PlanLibrary
 from twinbody_gym.library.build import build
 from twinbody_gym.observation import Obs
+from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.symmetry import mirror_observation
 from twinbody_gym.wrappers import make_flat
 
@@ -133,6 +135,43 @@ def test_features_ignore_a_turn_about_the_vertical() -> None:
     g = features(th.as_tensor(np.stack([case1, both, alone])))
     np.testing.assert_allclose(g[0], g[1], atol=1e-12)
     assert not np.allclose(g[0], g[2])
+
+
+def test_vertex_heights_are_the_r_bodys_clearance_and_ignore_the_yaw_and_the_mirror() -> None:
+    """Their minimum is the analytic clearance of ``twinbody_gym.goals``; a turn about the
+    vertical leaves them, the mirror image permutes the vertices among themselves."""
+    env = make_flat("TwinBody-v0")
+    obs = np.stack([env.reset(seed=s)[0] for s in range(8)])
+    heights = dagger.vertex_heights(th.as_tensor(obs)).numpy()
+    clearance = [face_clearance(TwinBodyParams(), o[Obs.R_L].reshape(3, 3), o[Obs.theta_R]) for o in obs]
+    np.testing.assert_allclose(heights.min(axis=1), clearance, atol=1e-6)
+    assert (np.array(clearance) < 0).any() and (np.array(clearance) > 0).any()  # both sides of the rule
+    turned = obs.copy()
+    turned[:, Obs.R_L] = (posture.rotation_from_vector([0, 0, 2.0]) @ obs[:, Obs.R_L].reshape(-1, 3, 3)).reshape(-1, 9)
+    np.testing.assert_allclose(dagger.vertex_heights(th.as_tensor(turned)).numpy(), heights, atol=1e-6)
+    mirrored = dagger.vertex_heights(th.as_tensor(mirror_observation(obs))).numpy()
+    np.testing.assert_allclose(np.sort(mirrored, axis=1), np.sort(heights, axis=1), atol=1e-6)
+    f = features(th.as_tensor(obs), with_vertex_heights=True)
+    assert f.shape == (8, dagger.FEATURES + dagger.VERTEX_FEATURES)
+    np.testing.assert_array_equal(f[:, : dagger.FEATURES], features(th.as_tensor(obs)))
+
+
+def test_a_run_with_vertex_heights_trains_a_policy_that_reads_them(tmp_path: Path) -> None:
+    config = DAggerConfig(rounds=1, clearance=None, vertex_heights=True, **TINY)
+    DAggerRun(config, tmp_path, progress=False).run()
+    policy = DAggerPolicy.load(tmp_path / dagger.BEST_FILE)
+    assert policy.with_vertex_heights and policy.obs_size == Obs.size
+    assert policy.obs_mean.shape == (dagger.FEATURES + dagger.VERTEX_FEATURES,)
+    assert DAggerConfig.read(tmp_path / dagger.CONFIG_FILE).vertex_heights
+    obs, _ = make_flat("TwinBody-v0").reset(seed=0)
+    lower = obs.copy()
+    lower[Obs.theta_R] += [0.3, -0.3]  # another hinge posture, other heights
+    assert not np.allclose(policy.predict(obs)[0], policy.predict(lower)[0])
+    # A configuration written before the option existed reads as without it, and the flag sets it.
+    assert not DAggerConfig.from_dict(
+        {k: v for k, v in config.to_dict().items() if k != "vertex_heights"}
+    ).vertex_heights
+    assert dagger.config_from_args(dagger.parse_args(["--vertex-heights"])).vertex_heights
 
 
 def test_policy_files_of_another_kind_are_refused(tiny_run: DAggerRun) -> None:

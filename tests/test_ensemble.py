@@ -11,7 +11,7 @@ import torch as th
 
 from agents import ensemble
 from agents.bc import PRETRAINED_BC, BCPolicy
-from agents.dagger import FEATURES, GOAL_FEATURES, DAggerPolicy
+from agents.dagger import FEATURES, GOAL_FEATURES, VERTEX_FEATURES, DAggerPolicy
 from agents.ensemble import DAggerEnsemble, from_sources, load_dagger
 from agents.registry import POLICIES
 from agents.residual import load_imitation
@@ -49,6 +49,14 @@ def test_goal_members_fly_the_goal_envs_observation() -> None:
     np.testing.assert_allclose(both.predict(obs)[0], np.mean([m.predict(obs)[0] for m in members], 0), atol=1e-6)
 
 
+def test_members_with_vertex_heights_fly_as_one_network() -> None:
+    members = [member(s, size=FEATURES + VERTEX_FEATURES) for s in range(2)]
+    both = DAggerEnsemble(members)
+    obs = observations()
+    assert both.obs_size == 32 and all(m.with_vertex_heights for m in members)
+    np.testing.assert_allclose(both.predict(obs)[0], np.mean([m.predict(obs)[0] for m in members], 0), atol=1e-6)
+
+
 def test_the_file_round_trips_and_every_loader_reads_it(tmp_path: Path) -> None:
     path = tmp_path / "ens.pt"
     both = DAggerEnsemble([member(0), member(1)], {"sources": ["a", "b"]})
@@ -74,8 +82,10 @@ def test_the_file_round_trips_and_every_loader_reads_it(tmp_path: Path) -> None:
 def test_members_that_do_not_fit_together_are_refused() -> None:
     with pytest.raises(ValueError, match=r"hidden \[16, 16\] / \[8, 8\]"):
         DAggerEnsemble([member(0), member(1, hidden=[8, 8])])
-    with pytest.raises(ValueError, match="observations 32 / 35"):
+    with pytest.raises(ValueError, match="features 29 / 34"):
         DAggerEnsemble([member(0), member(1, size=GOAL_FEATURES)])
+    with pytest.raises(ValueError, match="features 29 / 37"):
+        DAggerEnsemble([member(0), member(1, size=FEATURES + VERTEX_FEATURES)])
     with pytest.raises(ValueError, match="at least two members, got 1"):
         DAggerEnsemble([member(0)])
 
