@@ -110,9 +110,28 @@ GOAL_FEATURES = FEATURES + 1 + 2 + 2
 VERTEX_FEATURES = len(VERTEX_SIGNS)
 
 _NOMINAL = TwinBodyParams()
-_R_VERTICES = th.as_tensor(plate_vertices(_NOMINAL), dtype=th.float32)  # (8, 3), R frame
-_HALF_SIZES = th.as_tensor(half_sizes(_NOMINAL), dtype=th.float32)
-_COM = th.tensor([0.0, _NOMINAL.com_offset, 0.0])  # L's CoM to the joint (L frame), the joint to R's CoM (R frame)
+
+
+def _vertex_height_map() -> th.Tensor:
+    """``C`` (30, 8): the R-body's vertex heights ``h = [a ⊗ b ⊗ up, |up|] @ C`` (:func:`vertex_heights`),
+    ``a = (1, cos θR1, sin θR1)``, ``b = (1, cos θR2, sin θR2)``, ``up`` the world's up in the L frame.
+
+    A vertex ``p_k`` (from the joint, R frame) lies at ``com + R_LR p_k`` from the L-body's centre of
+    mass, with Eq. (3)'s ``R_LR = Rx(θR1) Ry(θR2) = Σ a_i b_j X_i Y_j``: its height is bilinear in
+    ``a ⊗ b`` and ``up``; the L-body's lowest point lies ``|up| · half_sizes`` below its centre. One
+    matrix product then gives the eight heights (a decision is a few dozen small tensor operations,
+    and each one counts)."""
+    X = np.array([np.diag([1.0, 0, 0]), np.diag([0.0, 1, 1]), [[0, 0, 0], [0, 0, -1], [0, 1, 0]]])
+    Y = np.array([np.diag([0.0, 1, 0]), np.diag([1.0, 0, 1]), [[0, 0, 1], [0, 0, 0], [-1, 0, 0]]])
+    com = np.array([0.0, _NOMINAL.com_offset, 0.0])  # L's CoM to the joint (L frame), the joint to R's CoM (R frame)
+    vertices = com + plate_vertices(_NOMINAL)  # (8, 3)
+    C = np.einsum("imn,jnl,kl->ijmk", X, Y, vertices)
+    C[0, 0] += com[:, None]  # a_0 b_0 = 1: the joint's height above the L-body's centre
+    half = np.repeat(half_sizes(_NOMINAL)[:, None], len(vertices), 1)
+    return th.as_tensor(np.concatenate([C.reshape(27, -1), half]), dtype=th.float32)
+
+
+_VERTEX_HEIGHT_MAP = _vertex_height_map()
 
 
 def vertex_heights(obs: th.Tensor) -> th.Tensor:
@@ -124,16 +143,11 @@ def vertex_heights(obs: th.Tensor) -> th.Tensor:
     millimetres of its labels' plans misses mostly by the R-body touching first (``docs/results.md``);
     the network is given them instead of having to learn the geometry to a millimetre.
     """
-    up = obs[:, Obs.R_L].reshape(-1, 3, 3)[:, 2, :]  # the world's up in the L frame
-    t1, t2 = obs[:, Obs.theta_R.start], obs[:, Obs.theta_R.start + 1]
-    c1, s1, c2, s2 = th.cos(t1), th.sin(t1), th.cos(t2), th.sin(t2)
-    zero, one = th.zeros_like(t1), th.ones_like(t1)
-    rx = th.stack([one, zero, zero, zero, c1, -s1, zero, s1, c1], 1).reshape(-1, 3, 3)
-    ry = th.stack([c2, zero, s2, zero, one, zero, -s2, zero, c2], 1).reshape(-1, 3, 3)
-    R_LR = rx @ ry  # Eq. (3)
-    com, corners, half = (c.to(obs.dtype) for c in (_COM, _R_VERTICES, _HALF_SIZES))
-    vertices = (com + R_LR @ com)[:, None, :] + corners @ R_LR.transpose(1, 2)  # from L's CoM, L frame
-    return (vertices @ up[:, :, None])[..., 0] + (up.abs() @ half)[:, None]
+    up = obs[:, Obs.R_L.start + 6 : Obs.R_L.start + 9]  # the world's up in the L frame, R_L's last row
+    t = obs[:, Obs.theta_R]
+    ab = th.stack([th.ones_like(t), th.cos(t), th.sin(t)], 2)  # (n, 2, 3): a and b
+    abu = (ab[:, 0, :, None] * ab[:, 1, None, :])[..., None] * up[:, None, None, :]
+    return th.cat([abu.reshape(-1, 27), up.abs()], 1) @ _VERTEX_HEIGHT_MAP.to(obs.dtype)
 
 
 def features(obs: th.Tensor, with_vertex_heights: bool = False) -> th.Tensor:
@@ -224,8 +238,9 @@ class DAggerConfig:
     #: Standard deviation (units of ``tau_max``) of Gaussian noise added to every flown action,
     #: the expert's and the learner's, in every round (DART, Laskey et al. 2017): the flights then
     #: visit a tube around the paths they would fly, and each visited state is labelled as before
-    #: (the label carries no noise). 0: none (the default, as the shipped policies were trained;
-    #: 0.1 is measured in docs/results.md).
+    #: (the label carries no noise). 0: none (the default, as the goal env's shipped policy was
+    #: trained); ``TwinBody-v0``'s shipped members: 0.1 with ``beta_decay=1``, ``rounds=2`` and
+    #: ``vertex_heights`` (docs/training.md).
     action_noise: float = 0.0
     #: Every labelled step also as its mirror image.
     mirror: bool = True

@@ -2,14 +2,14 @@
 
 Runs of the same recipe with other seeds (:mod:`bench.dagger_seeds`) land about as many drops, but
 not the same ones: each network errs its own way between the drops it was trained on. Their mean
-action averages those errors out (the shipped ensemble, three seeds on 2,801 training drops, lands
+action averages those errors out (0.12.0's ensemble, three seeds on 2,801 training drops, landed
 69% of the validation drops, its members 63-66%, and 0.86 of the expert's landings on the report's
 drops against 0.80-0.84 for its members; ``docs/results.md``). The members keep their own input
 normalisation; their weights are stacked so the ensemble flies as one batched network (one
-:func:`~agents.dagger.features` call, one batched matrix product per layer): three members decide in
-0.54 ms a step in the report, one network in 0.29 ms.
+:func:`~agents.dagger.features` call, one batched matrix product per layer): three members decided in
+0.54 ms a step in 0.12.0's report, one network in 0.29 ms.
 
-    python -m agents.ensemble runs/margin4000/seed0 runs/margin4000/seed1 runs/margin4000/seed2 \\
+    python -m agents.ensemble runs/vh4000/seed0 runs/vh4000/seed1 runs/vh4000/seed2 \\
         --out agents/pretrained/dagger_TwinBody-v0.pt --validate
 
 Each argument is a DAgger run folder (its ``best.pt``) or a DAgger ``.pt`` file.

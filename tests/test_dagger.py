@@ -250,15 +250,16 @@ def test_the_shipped_dagger_policy_loads_and_acts() -> None:
     action, _ = policy.predict(obs)
     assert env.action_space.contains(action.astype(np.float32))
     # The ensemble of the seeds of the measured spread (bench/dagger_seeds.py), each the default
-    # recipe at its seed on the spread's library with its DART noise, each its run's best round.
-    spread = json.loads((Path(__file__).parent.parent / "bench" / "results" / "dagger_seeds_dart.json").read_text())
+    # recipe at its seed but for the spread's library, DART noise, rounds and inputs, each its
+    # run's best round.
+    results = Path(__file__).parent.parent / "bench" / "results"
+    spread = json.loads((results / "dagger_seeds_vertex_heights_4000.json").read_text())
     assert isinstance(policy, DAggerEnsemble)
     configs = [DAggerConfig.from_dict(m.meta["dagger"]["config"]) for m in policy.members]
     assert [c.seed for c in configs] == spread["ensemble"]["members"] == [r["seed"] for r in spread["runs"]]
+    recipe = {k: spread[k] for k in ("library", "action_noise", "rounds", "beta_decay", "vertex_heights")}
     for member, config, run in zip(policy.members, configs, spread["runs"], strict=True):
-        assert config.same_run(
-            DAggerConfig(seed=config.seed, library=spread["library"], action_noise=spread["action_noise"])
-        )
+        assert config.same_run(DAggerConfig(seed=config.seed, **recipe))
         assert member.meta["dagger"]["validation_success"] == max(run["validation_success"])
     assert policy.meta["validation_success"] == spread["ensemble"]["validation_success"]
 
