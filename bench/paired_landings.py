@@ -81,8 +81,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"paired_landings: error: {err}", file=sys.stderr)
         return 2
     print(f"{'drops':>16} {'n':>5} {'a':>5} {'b':>5} {'both':>5} {'only a':>7} {'only b':>7} {'p':>7}")
-    for row in [*result["sets"], {**result["total"], "env": "all", "first_seed": ""}]:
-        name = f"{row['first_seed']}.." if row["first_seed"] != "" else "all"
+    rows = [(f"{row['first_seed']}..", row) for row in result["sets"]] + [("all", result["total"])]
+    for name, row in rows:
         print(f"{name:>16} {row['drops']:5d} {row['a_landed']:5d} {row['b_landed']:5d} {row['both']:5d} "
               f"{row['only_a']:7d} {row['only_b']:7d} {row['sign_test_p']:7.3f}")  # fmt: skip
     if args.json:
