@@ -6,15 +6,22 @@ Arms (each an :class:`~twinbody_gym.expert.ExpertPolicy` configuration):
   solved; the cascade and the hold after the horizon are today's);
 * ``criterion``: the success criterion with margins as the terminal set, no library;
 * ``library``: the criterion, warm-started from the env's shipped plan library (the default expert);
-* ``budget``: the same with at most 300 IPOPT iterations per plan (``iteration_budget``).
+* ``budget``: the same with at most 300 IPOPT iterations per plan (``iteration_budget``);
+* ``reordered``: ``library`` with the ``relaxed`` stage moved before ``continuation`` and ``loops``;
+* ``reordered_budget``: the same with the 300-iteration budget.
 
-Drop ``i`` is ``env.reset(seed=i)``: drops 0-99 are the bench drops, 0-199 the report's. For each arm
+Drop ``i`` is ``env.reset(seed=i)``: drops 0-99 are the bench drops, 0-199 the report's
+(``--first-seed`` moves them, e.g. to drops the report never flies, to tune on). For each arm
 and drop: the plan made at the first step (status, whether it meets the success criterion in the
 analytic model, the stage that produced it, IPOPT iterations, wall time of that first decision)
-and the landing in MuJoCo (success, first contact).
+and the landing in MuJoCo (success, first contact), with every NLP the cascade tried; and what an
+iteration budget would leave of each unbudgeted arm's landings (:func:`landed_within`: the
+landings whose plan came from an NLP that started within it; a drop cut short flies its best soft
+plan instead, which may land too, and on the report drops' ``budget`` arm none did).
 
-    python bench/expert_solve.py [--drops 200] [--arms criterion,library,budget] [--workers 2] [--json PATH]
+    python bench/expert_solve.py [--drops 200] [--first-seed 0] [--arms criterion,library,budget] [--workers 2] [--json PATH]
     python bench/expert_solve.py --env TwinBody-Goal-v0 --drops 100 --arms criterion,library
+    python bench/expert_solve.py --replay bench/results/expert_solve_reordered.json --budgets 200,300,700
 
 On ``TwinBody-Goal-v0`` each drop has its goal (drawn by the env from the same seed), the library
 is the goal library, and the summary also gives each arm by goal kind.
@@ -50,13 +57,18 @@ from twinbody_gym.observation import Obs
 from twinbody_gym.ocp import TerminalSet
 from twinbody_gym.parallel import ProcessBackend
 from twinbody_gym.rollout import episode
+from twinbody_gym.seeds import DEMO_SOLVE_SEED
 from twinbody_gym.wrappers import make_flat
 
+REORDERED = ("warm_start", "library", "soft", "relaxed", "continuation", "loops")
 ARMS = {
     "psi": {"terminal": TerminalSet.exact(), "library": None},
     "criterion": {"terminal": None, "library": None},
     "library": {"terminal": None, "library": "default"},
     "budget": {"terminal": None, "library": "default", "iteration_budget": 300},
+    # The relaxed margins tried before the cascade's later soft starts (continuation, loops).
+    "reordered": {"terminal": None, "library": "default", "stages": REORDERED},
+    "reordered_budget": {"terminal": None, "library": "default", "stages": REORDERED, "iteration_budget": 300},
 }
 BENCH_DROPS = 100
 _EXPERTS: dict[str, ExpertPolicy] = {}
@@ -94,6 +106,7 @@ def run(env_id: str, items: list[tuple[str, int]]) -> list[dict]:
                 "plan_time": plan_time,
                 "iterations": sol.iterations,
                 "nlps": len(sol.attempts),
+                "attempts": [list(a[:3]) for a in sol.attempts],  # (stage, soft or hard, IPOPT iterations)
                 "residual": sol.residual,
                 "model_error_deg": sol.orientation_error_deg,
                 "model_clearance_mm": sol.clearance * 1e3,
@@ -109,11 +122,11 @@ def run(env_id: str, items: list[tuple[str, int]]) -> list[dict]:
     return records
 
 
-def summarize(records: list[dict], arms: list[str]) -> dict[str, dict]:
+def summarize(records: list[dict], arms: list[str], first_seed: int = 0) -> dict[str, dict]:
     out = {}
     for arm in arms:
         rows = [r for r in records if r["arm"] == arm]
-        bench = [r for r in rows if r["seed"] < BENCH_DROPS]
+        bench = [r for r in rows if r["seed"] - first_seed < BENCH_DROPS]
         times = np.array([r["plan_time"] for r in rows])
         out[arm] = {
             "bench_drops": len(bench),
@@ -142,30 +155,70 @@ def summarize(records: list[dict], arms: list[str]) -> dict[str, dict]:
     return out
 
 
+def landed_within(record: dict, budget: int) -> bool:
+    """Whether the drop lands with an ``iteration_budget`` of ``budget``, replayed from its recorded
+    NLPs: the cascade is the same up to the first NLP that would start with the budget spent (the
+    budget is checked before each NLP), so a landing stands if its last NLP started in time (a drop
+    cut short flies its best soft plan, not counted here)."""
+    started = sum(a[2] for a in record["attempts"][:-1])
+    return record["landed"] and started < budget
+
+
+def print_budgets(records: list[dict], arms: list[str], budgets: list[int]) -> None:
+    """Each unbudgeted arm's landings had its plans been cut at each budget (:func:`landed_within`)."""
+    print("landed with an iteration budget, replayed from the recorded NLPs:")
+    for arm in arms:
+        if "iteration_budget" in ARMS[arm]:
+            continue
+        rows = [r for r in records if r["arm"] == arm]
+        cells = ", ".join(f"{b}: {sum(landed_within(r, b) for r in rows)}" for b in budgets)
+        print(f"  {arm:10s} {cells} (unbudgeted: {sum(r['landed'] for r in rows)} of {len(rows)})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default=ENV_ID, help=f"env id (default {ENV_ID})")
     parser.add_argument("--drops", type=int, default=200, help="drops 0..N-1 (the first 100 are the bench drops)")
+    parser.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help=f"seed of the first drop (default 0, the report's drops; {DEMO_SOLVE_SEED}: drops to tune on)",
+    )
     parser.add_argument("--arms", default="criterion,library,budget", help=f"comma-separated, of {sorted(ARMS)}")
     parser.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
     parser.add_argument("--json", type=Path, default=None, help="write every drop's record and the summary here")
+    parser.add_argument(
+        "--budgets", default="200,300,500,700,1000", help="iteration budgets to replay the unbudgeted arms' plans at"
+    )
+    parser.add_argument(
+        "--replay", type=Path, default=None, metavar="JSON", help="no flights: replay the budgets on a --json file's records"
+    )
     args = parser.parse_args()
+    budgets = [int(b) for b in args.budgets.split(",")]
+    if args.replay is not None:
+        saved = json.loads(args.replay.read_text())
+        print_budgets(saved["records"], list(saved["summary"]), budgets)
+        return
     arms = args.arms.split(",")
     unknown = [a for a in arms if a not in ARMS]
-    if unknown or args.drops < 1:
-        parser.error(f"unknown arm(s) {unknown} (known: {sorted(ARMS)}) or --drops < 1 ({args.drops})")
-    items = [(arm, seed) for seed in range(args.drops) for arm in arms]
+    if unknown or args.drops < 1 or args.first_seed < 0:
+        parser.error(
+            f"unknown arm(s) {unknown} (known: {sorted(ARMS)}), --drops < 1 ({args.drops}) or --first-seed < 0 ({args.first_seed})"
+        )
+    seeds = range(args.first_seed, args.first_seed + args.drops)
+    items = [(arm, seed) for seed in seeds for arm in arms]
     backend = ProcessBackend(args.workers, len(items))
     started = time.time()
     # Chunks of one drop per arm, interleaved: every process meets every arm, and each arm's solves
     # share the cores the same way.
     records = backend.map(functools.partial(run, args.env), items, chunk=len(arms), desc="expert drops", unit="drop")
-    summary = summarize(records, arms)
+    summary = summarize(records, arms, args.first_seed)
     print(
-        f"{args.drops} drops of {args.env} (seeds 0-{args.drops - 1}), {backend.workers} processes, {time.time() - started:.0f} s"
+        f"{args.drops} drops of {args.env} (seeds {seeds[0]}-{seeds[-1]}), {backend.workers} processes, {time.time() - started:.0f} s"
     )
     header = f"{'arm':10s} {'meet crit.':>10s} {'meet set':>9s} {'landed':>7s} | {'landed':>7s} {'R first':>7s} {'median s':>8s} {'p95 s':>6s}"
-    print(f"{'':10s} {'(bench drops 0-' + str(BENCH_DROPS - 1) + ')':>28s} | (all {args.drops} drops)")
+    print(f"{'':10s} {'(the first ' + str(BENCH_DROPS) + ' drops)':>28s} | (all {args.drops} drops)")
     print(header)
     for arm, s in summary.items():
         print(
@@ -183,6 +236,7 @@ def main() -> None:
                 f"  {r['seed']:3d}: h0 {r['height']:.2f}, tilt {r['initial_error_deg']:5.1f}, residual {r['residual']:.3f}, "
                 f"{r['nlps']} NLPs, {r['iterations']} iterations, landed {r['landed']}"
             )
+    print_budgets(records, arms, budgets)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"summary": summary, "records": records}, indent=1))

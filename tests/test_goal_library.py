@@ -3,6 +3,8 @@ mirror extended to goals, the expert's warm starts and cache on the goal env."""
 
 from __future__ import annotations
 
+import re
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -15,6 +17,7 @@ from twinbody_gym.goals import GOAL_KINDS, goal_kind, goal_vector, target_from_v
 from twinbody_gym.ids import ENV_ID, GOAL_ENV_ID
 from twinbody_gym.library import DEFAULT_LIBRARY, LibraryError, PlanLibrary
 from twinbody_gym.library.plans import DEFAULT_LIBRARIES, MAX_NEIGHBOUR_DISTANCE
+from twinbody_gym.observation import Goal
 from twinbody_gym.ocp import LandingOCP, TerminalSet
 from twinbody_gym.symmetry import mirror_goal, mirror_posture
 from twinbody_gym.targets import FACE_NORMALS, Target, face_target
@@ -189,3 +192,75 @@ def test_neighbours_farther_than_the_gate_are_not_handed_to_the_solver(library, 
     assert far is not None and near is not None
     assert library.guesses(far, ocp.horizon(far.height)) == []
     assert len(library.guesses(near, ocp.horizon(near.height))) == library.k
+
+
+def test_a_goal_library_re_solved_with_margins_labels_its_face_goals_inside_them(tmp_path) -> None:
+    """``build --env TwinBody-Goal-v0 --warm-from shipped --max-error-deg 2.5 --max-rate 0.25
+    --clearance 0.003``: the face goals' plans end inside the narrower set (the shipped ones at its
+    5° edge), the header records the margins, and the expert of that file (``process_expert``, the
+    DAgger labeller) has them, so it flies the stored plan without solving."""
+    from twinbody_gym.expert import process_expert
+
+    margins = {"max_error_deg": 2.5, "max_rate": 0.25, "clearance": 3e-3}
+    out = tmp_path / "margins.npz"
+    library = lib.build(out, drops=7, env_id=GOAL_ENV_ID, workers=1, jit=False, progress=False,
+                        warm_from=GOAL_LIBRARY, **margins)  # fmt: skip
+    source = PlanLibrary.load(GOAL_LIBRARY)
+    assert library.header["ocp"]["terminal"] is None
+    assert library.criterion == TerminalSet(**margins)
+    rows = library.rows
+    faces = [i for i in range(len(library)) if rows["status"][i] == "optimal" and rows["goal"][i][Goal.yaw_free] == 1.0]
+    assert faces, "no face goal among the first drops re-solved"
+    i = faces[0]
+    seed = int(rows["seed"][i])
+    # (within IPOPT's constraint tolerance)
+    assert rows["orientation_error_deg"][i] <= 2.5 + 1e-3 and rows["max_final_rate"][i] <= 0.25 + 1e-3
+    assert rows["clearance"][i] >= 3e-3 - 1e-6
+    assert source.rows["orientation_error_deg"][list(source.rows["seed"]).index(seed)] > 2.5  # the old plan is outside
+    env = gym.make(GOAL_ENV_ID)
+    expert = process_expert(env, jit=False, library=str(out))
+    assert expert.ocp.criterion == TerminalSet(**margins)
+    obs, _ = env.reset(seed=seed)
+    expert.predict(obs, episode_start=np.array([True]))
+    assert expert.plans[0].solution.iterations == 0  # served from the file
+    with pytest.raises(LibraryError, match="other OCP settings"):  # resumed without the margins
+        lib.build(out, drops=7, env_id=GOAL_ENV_ID, workers=1, jit=False, progress=False, warm_from=GOAL_LIBRARY)
+
+
+def test_a_build_of_some_goal_kinds_solves_only_their_drops(tmp_path, monkeypatch) -> None:
+    """``build --goal-kinds face,face_hinge``: of the first drops, only those whose goal is of these
+    kinds are solved (here with a stand-in solver); a later build without it fills in the rest."""
+    from tests.test_library import _fake_solution
+
+    def fake(env_id, out, batch_start, jit, seeds):
+        env = gym.make(env_id)
+        records = []
+        for seed in seeds:
+            env.reset(seed=seed)
+            records.append(lib.PlanRecord.from_solution(seed, env.unwrapped.drop, _fake_solution(env.unwrapped.drop)))
+        return records
+
+    monkeypatch.setattr(lib, "solve_seeds", fake)
+    out = tmp_path / "faces.npz"
+    kinds = ("face", "face_hinge")
+    library = lib.build(out, drops=12, env_id=GOAL_ENV_ID, workers=1, jit=False, progress=False, goal_kinds=kinds)
+    env = gym.make(GOAL_ENV_ID)
+    expected = [s for s in range(lib.LIBRARY_SEED_BASE, lib.LIBRARY_SEED_BASE + 12) if lib.drop_goal_kind(env, s) in kinds]
+    assert 0 < len(expected) < 12  # the first 12 drops hold other kinds too
+    assert sorted(library.rows["seed"].tolist()) == expected
+    assert {goal_kind(target_from_vector(g)) for g in library.rows["goal"]} <= set(kinds)
+    assert len(lib.build(out, drops=12, env_id=GOAL_ENV_ID, workers=1, jit=False, progress=False)) == 12
+
+
+@pytest.mark.parametrize(
+    ("env_id", "kinds", "message"),
+    [
+        (GOAL_ENV_ID, "face,sideways", r"unknown goal kind\(s\) \['sideways'\]; known: \['face', 'face_hinge'"),
+        (ENV_ID, "face", r"goal kinds apply to an env of many goals; TwinBody-v0's drops all have the target 'back'"),
+    ],
+)
+def test_a_build_refuses_bad_goal_kinds(tmp_path, capsys, env_id: str, kinds: str, message: str) -> None:
+    out = tmp_path / "plans.npz"
+    argv = ["build", "--env", env_id, "--goal-kinds", kinds, "--out", str(out), "--drops", "2", "--workers", "1"]
+    assert lib.main([*argv, "--no-progress"]) == 2
+    assert re.search(message, capsys.readouterr().out) and not out.exists()

@@ -252,10 +252,11 @@ def test_a_library_re_solved_with_a_clearance_margin_keeps_it(tmp_path) -> None:
     ("argv", "message"),
     [
         (["--clearance", "-0.001"], r"clearance must be in \[0, 0\.02\) m, got -0\.001"),
-        (["--clearance", "0.004", "--env", "TwinBody-Goal-v0"], r"clearance applies to a face target's drops"),
+        (["--max-error-deg", "0"], r"max_error_deg must be in \(0, 10\.0\], got 0\.0"),
+        (["--max-rate", "2", "--env", "TwinBody-Goal-v0"], r"max_rate must be in \(0, 1\.0\] rad/s, got 2\.0"),
     ],
 )
-def test_the_build_refuses_a_bad_clearance(tmp_path, argv: list[str], message: str, capsys) -> None:
+def test_the_build_refuses_a_bad_margin(tmp_path, argv: list[str], message: str, capsys) -> None:
     out = tmp_path / "plans.npz"
     assert lib.main(["build", *argv, "--out", str(out), "--drops", "2", "--workers", "1", "--no-progress"]) == 2
     assert re.search(message, capsys.readouterr().out) and not out.exists()

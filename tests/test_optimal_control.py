@@ -242,6 +242,23 @@ def test_bad_stages_and_terminal_sets_raise():
         TerminalSet(max_error_deg=12.0)
     with pytest.raises(ValueError, match="kind must be 'exact' or 'criterion', got 'loose'"):
         TerminalSet(kind="loose")
+    with pytest.raises(ValueError, match=r"criterion must be a terminal set of kind 'criterion', got .*kind='exact'"):
+        LandingOCP(criterion=TerminalSet.exact())
+
+
+def test_the_criterion_margins_apply_to_face_and_hinge_goals_only():
+    """``LandingOCP(criterion=...)``: the set of face goals and of goals that fix the hinges;
+    an orientation goal keeps the paper's Ψ; the settings record the margins only where they
+    are not the default (so older libraries' headers read the same)."""
+    margins = TerminalSet(max_error_deg=2.5, max_rate=0.25)
+    ocp = LandingOCP(criterion=margins)
+    assert TerminalSet.for_target(face_target("back"), margins) == margins
+    assert TerminalSet.for_target(face_target("back", (math.pi / 2, 0.0)), margins) == margins
+    orientation = case_target(2)
+    assert not orientation.fixes_hinges and TerminalSet.for_target(orientation, margins).kind == "exact"
+    assert ocp.settings(None)["criterion"] == margins.to_dict()
+    assert ocp.settings(face_target("back"))["terminal"] == margins.to_dict()
+    assert "criterion" not in LandingOCP().settings(None)
 
 
 def _fly(env, expert, obs, episode_start=True):

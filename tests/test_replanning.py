@@ -159,6 +159,19 @@ def test_noisy_rates_at_release_are_read_as_a_release_at_rest() -> None:
         ExpertPolicy(rest_tolerance=-1)
 
 
+def test_the_experts_stages_reach_its_cascade_in_their_order() -> None:
+    """``ExpertPolicy(stages=...)`` is the order its plans try the cascade's stages in: a drop
+    planned with the soft start alone records soft attempts only; an unknown stage is refused."""
+    expert = ExpertPolicy(library=None, stages=("soft", "relaxed"))
+    assert expert.ocp.stages == ("soft", "relaxed")
+    env = gym.make("TwinBody-v0")
+    obs, _ = env.reset(seed=0)
+    expert.predict(obs, episode_start=np.array([True]))
+    assert {a[0] for a in expert.plans[0].solution.attempts} <= {"soft", "relaxed"}
+    with pytest.raises(ValueError, match=r"stages must be a non-empty subset of .*, got \('sofft',\)"):
+        ExpertPolicy(stages=("sofft",))
+
+
 def test_the_constraint_layout_is_the_nlps_order() -> None:
     """``constraint_layout`` names the blocks of ``g`` as the NLP states them: evaluated at a random
     point, the initial-state block is the first node, the torque block the torques (column by

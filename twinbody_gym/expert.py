@@ -39,7 +39,7 @@ from twinbody_gym.goals import target_from_vector
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.library import DEFAULT_LIBRARIES, PlanLibrary
 from twinbody_gym.observation import Obs
-from twinbody_gym.ocp import DualStart, LandingOCP, Solution, TerminalSet, Weights
+from twinbody_gym.ocp import STAGES, DualStart, LandingOCP, Solution, TerminalSet, Weights
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.posture import Array
 from twinbody_gym.targets import Target
@@ -64,6 +64,8 @@ class ExpertPolicy:
         control_period: the env's control period ``env.unwrapped.dt`` (s); any the env accepts.
         weights: OCP torque weights (Table III).
         terminal: the OCP's terminal set (default: per target, see :class:`TerminalSet`).
+        criterion: with ``terminal=None``, the margins of the targets whose set is the success
+            criterion (see :class:`LandingOCP`); default ``TerminalSet()``.
         library: ``"default"`` (the library shipped for ``env_id`` where it fits these parameters
             and control period, otherwise none, with a warning), a path or a :class:`PlanLibrary`
             (refused with :class:`~twinbody_gym.library.LibraryError` if it does not fit), or ``None``.
@@ -75,6 +77,7 @@ class ExpertPolicy:
             expert's own rollouts and TVLQR Jacobians (:meth:`compile`; the Jacobians add 81 s of
             compiling to the NLP's 214 s on the slower machine that measured 0.16.0).
         time_budget: wall-clock seconds a plan may spend (see :class:`LandingOCP`); ``None``: no limit.
+        stages: the cascade's stages, in the order they are tried (see :class:`LandingOCP`).
         rest_tolerance: body and hinge rates (rad/s) at a drop's first observation up to which it
             is read as a release at rest (planned as such, with the library, and known to carry no
             angular momentum for the whole fall). Default :data:`~twinbody_gym.cases.REST_TOLERANCE`
@@ -83,7 +86,8 @@ class ExpertPolicy:
             the env's). The expert leads its commands so that each control period's mean applied
             torque is the one it wants (:meth:`_lead`); 0: torques applied at once.
         ocp: a ready :class:`LandingOCP` (its compiled NLPs are reused across drops); overrides
-            ``weights``, ``terminal``, ``library``, ``iteration_budget``, ``time_budget`` and ``jit``.
+            ``weights``, ``terminal``, ``library``, ``iteration_budget``, ``time_budget``, ``stages``,
+            ``criterion`` and ``jit``.
     """
 
     def __init__(
@@ -101,6 +105,8 @@ class ExpertPolicy:
         time_budget: float | None = None,
         rest_tolerance: float = REST_TOLERANCE,
         motor_time_constant: float = 0.0,
+        stages: tuple[str, ...] = STAGES,
+        criterion: TerminalSet | None = None,
     ) -> None:
         for name, value in (("rest_tolerance", rest_tolerance), ("motor_time_constant", motor_time_constant)):
             if not (isinstance(value, (int, float)) and 0 <= value < math.inf):
@@ -119,6 +125,8 @@ class ExpertPolicy:
                 iteration_budget=iteration_budget,
                 jit=jit,
                 time_budget=time_budget,
+                stages=stages,
+                criterion=criterion,
             )
         self.ocp = ocp
         # With jit, its rollouts and TVLQR Jacobians are compiled too (re-plans 1.58x faster: bench/replan_speed.py).
@@ -369,12 +377,13 @@ def process_expert(env: Any, jit: bool, library: str = "default") -> ExpertPolic
     """This process's expert for ``env``'s physics and control period, with the plan ``library``
     (a path, or the default library where it fits): built once per worker process and reused, so
     its compiled NLPs are too. An expert given a library file has its terminal set
-    (:attr:`PlanLibrary.terminal`: a clearance margin, say), so that it flies the library's stored
-    plans rather than solving them again for another set."""
+    (:attr:`PlanLibrary.terminal`: a clearance margin, say; for a library of many goals its
+    :attr:`PlanLibrary.criterion`), so that it flies the library's stored plans rather than solving
+    them again for another set."""
     base = env.unwrapped
     key = (env.spec.id if env.spec is not None else None, base.params, base.dt, jit, library)
     if key not in _EXPERTS:
         plans = library if library == "default" else PlanLibrary.load(library)
-        terminal = None if library == "default" else plans.terminal
-        _EXPERTS[key] = ExpertPolicy.for_env(env, jit=jit, library=plans, terminal=terminal)
+        sets = {} if library == "default" else {"terminal": plans.terminal, "criterion": plans.criterion}
+        _EXPERTS[key] = ExpertPolicy.for_env(env, jit=jit, library=plans, **sets)
     return _EXPERTS[key]

@@ -128,6 +128,7 @@ class ReplanningExpert(ExpertPolicy):
             shooting_interval(control_period, replan_dt),
             control_period,
             terminal=self.ocp.terminal,
+            criterion=self.ocp.criterion,
             stages=("warm_start",),
             max_iter=replan_iterations,
             time_budget=replan_budget,

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from twinbody_gym.goals import GOAL_KINDS, goal_kind
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.library.format import LibraryError, PlanRecord, same
 from twinbody_gym.library.plans import DEFAULT_LIBRARIES, DEFAULT_LIBRARY, SOLVED, PlanLibrary, shipped_library
@@ -50,6 +51,11 @@ class BuildSolver:
         clearance: the terminal set's R-body clearance (m, :class:`~twinbody_gym.ocp.TerminalSet`)
             where it is not the default: a margin for learners, which land within a few millimetres
             of their labels' plans. The ``relaxed`` stage, which would undercut it, is left out.
+        max_error_deg, max_rate: the terminal set's orientation and rate margins (degrees, rad/s)
+            where they are not the default (5°, 0.5 rad/s: half the criterion's): margins for
+            learners too, which land within a few degrees of their labels' plans. On an env of many
+            goals the three margins are those of its goals whose set is the criterion (face goals,
+            goals that fix the hinge angles; :attr:`LandingOCP.criterion`); orientation goals keep Ψ.
         warm_from: a library whose plans start every drop instead of the build's earlier batches,
             and only them (the ``library`` stage alone, no cascade): a library re-solved with a new
             clearance starts each drop from its own old plan, and a drop that does not converge from
@@ -59,18 +65,28 @@ class BuildSolver:
     jit: bool = True
     clearance: float | None = None
     warm_from: str | None = None
+    max_error_deg: float | None = None
+    max_rate: float | None = None
 
     def __post_init__(self) -> None:
         if self.clearance is not None:
             check_clearance(self.clearance)
+        self.margins()  # a bad margin is refused here, naming it
+
+    def margins(self) -> TerminalSet | None:
+        """The criterion with the build's margins, or None where it has none."""
+        given = {"clearance": self.clearance, "max_error_deg": self.max_error_deg, "max_rate": self.max_rate}
+        given = {k: v for k, v in given.items() if v is not None}
+        return TerminalSet(**given) if given else None
 
     def ocp(self, base: Any) -> LandingOCP:
         """The solver of the (unwrapped) env ``base``'s drops."""
-        if self.clearance is None and self.warm_from is None:
+        margins = self.margins()
+        if margins is None and self.warm_from is None:
             return LandingOCP(base.params, control_period=base.dt, jit=self.jit)
         stages = ("library",) if self.warm_from is not None else tuple(s for s in STAGES if s != "relaxed")
-        terminal = None if self.clearance is None else TerminalSet(clearance=self.clearance)
-        return LandingOCP(base.params, control_period=base.dt, terminal=terminal, stages=stages, jit=self.jit)
+        sets = {"terminal": margins} if single_target(base) is not None else {"criterion": margins}
+        return LandingOCP(base.params, control_period=base.dt, stages=stages, jit=self.jit, **sets)
 
 
 def solve_seeds(env_id: str, out: str, batch_start: int, solver: BuildSolver, seeds: list[int]) -> list[PlanRecord]:
@@ -99,6 +115,22 @@ def solve_seeds(env_id: str, out: str, batch_start: int, solver: BuildSolver, se
         drop = env.unwrapped.drop
         records.append(PlanRecord.from_solution(seed, drop, ocp.solve(drop)))
     return records
+
+
+def check_goal_kinds(goal_kinds: tuple[str, ...], env_id: str, base: Any) -> tuple[str, ...]:
+    """``goal_kinds``, or a ``ValueError`` naming what is wrong with them for ``env_id``."""
+    unknown = [k for k in goal_kinds if k not in GOAL_KINDS]
+    if unknown or not goal_kinds:
+        raise ValueError(f"unknown goal kind(s) {unknown or list(goal_kinds)}; known: {list(GOAL_KINDS)}")
+    if single_target(base) is not None:
+        raise ValueError(f"goal kinds apply to an env of many goals; {env_id}'s drops all have the target {single_target(base)!r}")
+    return tuple(goal_kinds)
+
+
+def drop_goal_kind(env: Any, seed: int) -> str:
+    """The kind of the goal that ``env.reset(seed=seed)`` draws."""
+    env.reset(seed=seed)
+    return goal_kind(env.unwrapped.target)
 
 
 def single_target(base: Any) -> str | None:
@@ -145,6 +177,9 @@ def build(
     start_from: Path | None = None,
     clearance: float | None = None,
     warm_from: Path | None = None,
+    max_error_deg: float | None = None,
+    max_rate: float | None = None,
+    goal_kinds: tuple[str, ...] | None = None,
 ) -> PlanLibrary:
     """Build or extend the library at ``out`` to the drops ``LIBRARY_SEED_BASE + [0, drops)``.
 
@@ -152,9 +187,13 @@ def build(
     ``out`` starts as, so that only the drops it lacks are solved; ``start_from`` itself is not
     written. Ignored once ``out`` exists (a resumed build goes on from ``out``).
 
-    ``clearance`` and ``warm_from``: see :class:`BuildSolver`. With ``warm_from``, only the drops it
-    holds solved are solved (a margin on the terminal set only shrinks it: a drop not solved
-    without the margin is not tried with it).
+    ``clearance``, ``max_error_deg``, ``max_rate`` and ``warm_from``: see :class:`BuildSolver`. With
+    ``warm_from``, only the drops it holds solved are solved (a margin on the terminal set only
+    shrinks it: a drop not solved without the margin is not tried with it).
+
+    ``goal_kinds`` (an env of many goals): solve only the drops whose goal is of these kinds
+    (:data:`~twinbody_gym.goals.GOAL_KINDS`), where the data is thin; the others are left out, and
+    a later build without it solves them.
 
     Drops are solved in batches of ``batch`` seeds; every drop of a batch starts from the library
     of the earlier batches (so the result depends neither on the number of workers nor on the
@@ -173,9 +212,9 @@ def build(
 
     env = gym.make(env_id)
     base = env.unwrapped
-    solver = BuildSolver(jit, clearance, None if warm_from is None else str(Path(warm_from).resolve()))
-    if clearance is not None and single_target(base) is None:
-        raise LibraryError(f"clearance applies to a face target's drops; {env_id}'s drops have their own goals")
+    source = None if warm_from is None else str(Path(warm_from).resolve())
+    solver = BuildSolver(jit, clearance, source, max_error_deg, max_rate)
+    kinds = None if goal_kinds is None else check_goal_kinds(goal_kinds, env_id, base)
     header = PlanLibrary.header_for(solver.ocp(base), env_id, single_target(base))
     if start_from is not None and not out.exists():
         PlanLibrary.load(start_from, base.params, base.dt, single_target(base)).save(out)
@@ -190,6 +229,8 @@ def build(
     library.add([e for e in read_journal(journal) if int(e.seed) not in known])
     done = set(library.rows["seed"].tolist())
     seeds = [LIBRARY_SEED_BASE + i for i in range(drops)]
+    if kinds is not None:
+        seeds = [s for s in seeds if drop_goal_kind(env, s) in kinds]
     if warm_from is not None:
         source = PlanLibrary.load(warm_from, base.params, base.dt, single_target(base))
         solved_before = set(source.solved_seeds())
@@ -246,9 +287,18 @@ def main(argv: list[str] | None = None) -> int:
         help="a new --out starts as a copy of this library ('shipped': the env's shipped one); its drops are not solved again",
     )  # fmt: skip
     b.add_argument("--batch", type=int, default=200, help="drops per batch (later batches start from earlier ones)")
+    # The terminal set's margins for learners' labels (on the goal env: its criterion goals').
+    for field, metavar, what in (
+        ("clearance", "M", "R-body clearance (m)"),
+        ("max_error_deg", "DEG", "orientation margin (degrees)"),
+        ("max_rate", "RAD_S", "rate margin (rad/s)"),
+    ):
+        default = getattr(TerminalSet(), field)
+        b.add_argument(f"--{field.replace('_', '-')}", type=float, default=None, metavar=metavar,
+                       help=f"the terminal set's {what}, default {default:g}: a margin for learners")  # fmt: skip
     b.add_argument(
-        "--clearance", type=float, default=None, metavar="M",
-        help=f"the terminal set's R-body clearance in metres (default {TerminalSet().clearance:g}): a margin for learners",
+        "--goal-kinds", default=None, metavar="KINDS",
+        help=f"an env of many goals: only the drops whose goal is of these kinds, comma-separated (of {', '.join(GOAL_KINDS)})",
     )  # fmt: skip
     b.add_argument(
         "--warm-from", type=Path, default=None, metavar="LIBRARY",
@@ -270,6 +320,8 @@ def main(argv: list[str] | None = None) -> int:
             backend = backend_from_args(args, items=args.drops)
             library = build(args.out, args.drops, args.env, batch=args.batch, jit=args.jit,
                             progress=args.progress, backend=backend, clearance=args.clearance,
+                            max_error_deg=args.max_error_deg, max_rate=args.max_rate,
+                            goal_kinds=None if args.goal_kinds is None else tuple(args.goal_kinds.split(",")),
                             start_from=library_argument(args.start_from, args.env),
                             warm_from=library_argument(args.warm_from, args.env))  # fmt: skip
             print(f"{args.out}: {len(library)} drops ({time.time() - start:.0f} s this run)")

@@ -266,6 +266,13 @@ class PlanLibrary:
         recorded = self.header["ocp"].get("terminal")
         return None if recorded is None else TerminalSet(**recorded)
 
+    @property
+    def criterion(self) -> TerminalSet | None:
+        """A library of many goals: the margins of its goals whose terminal set is the success
+        criterion (:meth:`TerminalSet.for_target`), where they are not the default (``None``)."""
+        recorded = self.header["ocp"].get("criterion")
+        return None if recorded is None else TerminalSet(**recorded)
+
     # ------------------------------------------------------------------ entries
     def solved_seeds(self, among_first: int | None = None) -> list[int]:
         """Seeds of the solved drops (:data:`SOLVED`), in seed order; with ``among_first``, only
@@ -344,7 +351,7 @@ class PlanLibrary:
         (a library of many goals records ``terminal: None``: each goal's default set)."""
         mine = dict(self.header["ocp"])
         if mine.get("terminal") is None:
-            mine["terminal"] = TerminalSet.for_target(drop.target).to_dict()
+            mine["terminal"] = TerminalSet.for_target(drop.target, self.criterion).to_dict()
         return fmt.same(mine, settings)
 
     def stored(self, drop: Drop, settings: dict[str, Any], dts: Array, terminal: TerminalSet) -> Solution | None:

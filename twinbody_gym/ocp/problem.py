@@ -153,12 +153,15 @@ class TerminalSet:
         return cls(max_error_deg=MAX_ORIENTATION_ERROR_DEG - 1, max_rate=0.9 * MAX_RATE, clearance=RELAXED_CLEARANCE)
 
     @classmethod
-    def for_target(cls, target: Target) -> TerminalSet:
+    def for_target(cls, target: Target, criterion: TerminalSet | None = None) -> TerminalSet:
         """The default: Ψ = 0 for an orientation target (Table I), the criterion for a face target
-        and for a target that fixes the hinge angles. (The paper's Ψ leaves the hinges free; with
-        them fixed as well IPOPT does not close the last 0.01° of Table I's Case 1 from a plan that
-        close, and the exact plan it finds by continuation costs 25 times the torque energy.)"""
-        return cls() if target.yaw_free or target.fixes_hinges else cls.exact()
+        and for a target that fixes the hinge angles (``criterion``, default ``TerminalSet()``: other
+        margins, for learners' labels, say). (The paper's Ψ leaves the hinges free; with them fixed
+        as well IPOPT does not close the last 0.01° of Table I's Case 1 from a plan that close, and
+        the exact plan it finds by continuation costs 25 times the torque energy.)"""
+        if target.yaw_free or target.fixes_hinges:
+            return criterion or cls()
+        return cls.exact()
 
     def to_dict(self) -> dict[str, object]:
         return dataclasses.asdict(self)

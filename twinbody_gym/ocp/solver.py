@@ -55,6 +55,9 @@ class LandingOCP:
             them, the last instant before contact becomes possible.
         terminal: the terminal set; ``None``: :meth:`TerminalSet.for_target` of each drop (the
             paper's Ψ for orientation targets, the success criterion for face targets).
+        criterion: with ``terminal=None``, the set of the targets whose default is the success
+            criterion (face targets, targets that fix the hinge angles); default ``TerminalSet()``.
+            Other margins make a goal library's labels for learners (``library build --max-error-deg``).
         library: solved drops to start from (the ``"library"`` stage), e.g. a
             :class:`twinbody_gym.library.PlanLibrary`.
         stages: the stages of the cascade to run, in order (a subset of :data:`STAGES`).
@@ -91,6 +94,7 @@ class LandingOCP:
         iteration_budget: int | None = None,
         jit: bool = False,
         time_budget: float | None = None,
+        criterion: TerminalSet | None = None,
     ) -> None:
         self.params = params or TwinBodyParams()
         self.weights = weights or Weights()
@@ -111,6 +115,9 @@ class LandingOCP:
         self.control_period = control_period
         self.dt = dt
         self.terminal = terminal
+        if criterion is not None and criterion.kind != "criterion":
+            raise ValueError(f"criterion must be a terminal set of kind 'criterion', got {criterion!r}")
+        self.criterion = criterion or TerminalSet()
         self.library = library
         self.stages = tuple(stages)
         self.max_iter = max_iter
@@ -126,18 +133,22 @@ class LandingOCP:
     def settings(self, target: Target | None) -> dict[str, object]:
         """The settings that decide the solution of a drop to ``target`` (recorded in a plan library).
         With ``target=None``, those of drops with any goal: ``"terminal"`` is then ``None`` where
-        each goal has its default terminal set (:meth:`TerminalSet.for_target`)."""
+        each goal has its default terminal set (:meth:`TerminalSet.for_target`), and ``"criterion"``
+        (only where it is not the default, so that older libraries read the same) its margins."""
         if self.terminal is not None:
             terminal: dict[str, object] | None = self.terminal.to_dict()
         else:
-            terminal = None if target is None else TerminalSet.for_target(target).to_dict()
-        return {
+            terminal = None if target is None else TerminalSet.for_target(target, self.criterion).to_dict()
+        settings = {
             "dt": self.dt,
             "control_period": self.control_period,
             "terminal": terminal,
             "weights": dataclasses.asdict(self.weights),
             "soft_weight": self.soft_weight,
         }
+        if self.terminal is None and self.criterion != TerminalSet():
+            settings["criterion"] = self.criterion.to_dict()
+        return settings
 
     def compile(self) -> float:
         """With ``jit``, compile the dynamics and the derivatives IPOPT asks for now, rather than in
@@ -216,7 +227,7 @@ class LandingOCP:
             zero_momentum = at_rest or self._zero_momentum(x0)
         if at_rest:
             x0 = np.r_[x0[0:6], x0[9:11]]
-        terminal = self.terminal or TerminalSet.for_target(target)
+        terminal = self.terminal or TerminalSet.for_target(target, self.criterion)
         dts = self.horizon(height)
         if drop is not None and self.library is not None and warm_start is None:
             stored = self.library.stored(drop, self.settings(target), dts, terminal)
