@@ -12,10 +12,10 @@ Version 3 (0.9.0) stores each drop's goal (:class:`~twinbody_gym.observation.Goa
 that one library holds the drops of ``TwinBody-Goal-v0``, each with its own goal; its header's
 ``target`` is then ``None`` and its OCP settings' ``terminal`` is ``None`` (each goal's default,
 :meth:`~twinbody_gym.ocp.TerminalSet.for_target`), with the margins of the goals whose set is the
-success criterion under ``criterion`` where they are not the default (1.0.0's label libraries,
-``library build --max-error-deg``; absent in older files, which read as the default). Version 2 (0.7.0) stores a record's ``status``
-and ``stage`` by name (strings); its drops all have the header's face target. Version 1 (0.5.0 to
-0.6.0, the shipped library among them) stored them as indices into the tuples of that time,
+success criterion under ``criterion`` where they are not the default (since 0.18.0: libraries of
+labels, ``library build --max-error-deg``; absent in older files, which read as the default).
+Version 2 (0.7.0) stores a record's ``status`` and ``stage`` by name (strings); its drops all
+have the header's face target. Version 1 (0.5.0 to 0.6.0, the shipped library among them) stored them as indices into the tuples of that time,
 :data:`V1_STATUSES` and :data:`V1_STAGES`, frozen here: reordering the solver's stages can no
 longer relabel a file. All three are read; version 3 is written.
 """
