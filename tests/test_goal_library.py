@@ -156,18 +156,9 @@ def test_the_expert_flies_a_goal_library_drop_from_its_cache_and_lands(library) 
 
 def test_the_build_makes_a_library_of_goals(tmp_path, monkeypatch) -> None:
     """``build --env TwinBody-Goal-v0`` records each drop's own goal (here with a stand-in solver)."""
-    from tests.test_library import _fake_solution
+    from tests.test_library import _fake_solve
 
-    def fake(env_id, out, batch_start, jit, seeds):
-        env = gym.make(env_id)
-        records = []
-        for seed in seeds:
-            env.reset(seed=seed)
-            drop = env.unwrapped.drop
-            records.append(lib.PlanRecord.from_solution(seed, drop, _fake_solution(drop)))
-        return records
-
-    monkeypatch.setattr(lib, "solve_seeds", fake)
+    monkeypatch.setattr(lib, "solve_seeds", lambda *a: _fake_solve([], None, *a))
     out = tmp_path / "goals.npz"
     library = lib.build(out, drops=6, env_id=GOAL_ENV_ID, workers=1, batch=3, jit=False, progress=False)
     env = gym.make(GOAL_ENV_ID)
@@ -230,17 +221,9 @@ def test_a_goal_library_re_solved_with_margins_labels_its_face_goals_inside_them
 def test_a_build_of_some_goal_kinds_solves_only_their_drops(tmp_path, monkeypatch) -> None:
     """``build --goal-kinds face,face_hinge``: of the first drops, only those whose goal is of these
     kinds are solved (here with a stand-in solver); a later build without it fills in the rest."""
-    from tests.test_library import _fake_solution
+    from tests.test_library import _fake_solve
 
-    def fake(env_id, out, batch_start, jit, seeds):
-        env = gym.make(env_id)
-        records = []
-        for seed in seeds:
-            env.reset(seed=seed)
-            records.append(lib.PlanRecord.from_solution(seed, env.unwrapped.drop, _fake_solution(env.unwrapped.drop)))
-        return records
-
-    monkeypatch.setattr(lib, "solve_seeds", fake)
+    monkeypatch.setattr(lib, "solve_seeds", lambda *a: _fake_solve([], None, *a))
     out = tmp_path / "faces.npz"
     kinds = ("face", "face_hinge")
     library = lib.build(out, drops=12, env_id=GOAL_ENV_ID, workers=1, jit=False, progress=False, goal_kinds=kinds)

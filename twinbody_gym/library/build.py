@@ -122,8 +122,9 @@ def check_goal_kinds(goal_kinds: tuple[str, ...], env_id: str, base: Any) -> tup
     unknown = [k for k in goal_kinds if k not in GOAL_KINDS]
     if unknown or not goal_kinds:
         raise ValueError(f"unknown goal kind(s) {unknown or list(goal_kinds)}; known: {list(GOAL_KINDS)}")
-    if single_target(base) is not None:
-        raise ValueError(f"goal kinds apply to an env of many goals; {env_id}'s drops all have the target {single_target(base)!r}")
+    target = single_target(base)
+    if target is not None:
+        raise ValueError(f"goal kinds apply to an env of many goals; {env_id}'s drops all have the target {target!r}")
     return tuple(goal_kinds)
 
 

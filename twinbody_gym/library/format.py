@@ -15,9 +15,9 @@ that one library holds the drops of ``TwinBody-Goal-v0``, each with its own goal
 success criterion under ``criterion`` where they are not the default (since 0.18.0: libraries of
 labels, ``library build --max-error-deg``; absent in older files, which read as the default).
 Version 2 (0.7.0) stores a record's ``status`` and ``stage`` by name (strings); its drops all
-have the header's face target. Version 1 (0.5.0 to 0.6.0, the shipped library among them) stored them as indices into the tuples of that time,
-:data:`V1_STATUSES` and :data:`V1_STAGES`, frozen here: reordering the solver's stages can no
-longer relabel a file. All three are read; version 3 is written.
+have the header's face target. Version 1 (0.5.0 to 0.6.0, the shipped library among them) stored
+them as indices into the tuples of that time, :data:`V1_STATUSES` and :data:`V1_STAGES`, frozen
+here: reordering the solver's stages can no longer relabel a file. All three are read; version 3 is written.
 """
 
 from __future__ import annotations
