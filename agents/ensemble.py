@@ -12,7 +12,11 @@ normalisation; their weights are stacked so the ensemble flies as one batched ne
     python -m agents.ensemble runs/vh4000/seed0 runs/vh4000/seed1 runs/vh4000/seed2 \\
         --out agents/pretrained/dagger_TwinBody-v0.pt --validate
 
-Each argument is a DAgger run folder (its ``best.pt``) or a DAgger ``.pt`` file.
+Each argument is a DAgger run folder (its ``best.pt``) or a DAgger ``.pt`` file; an ensemble's file
+adds its members (the goal env's shipped policy is 0.18.0's three members and three new seeds):
+
+    python -m agents.ensemble OLD_ENSEMBLE.pt runs/goal_1339/seed0 runs/goal_1339/seed1 \\
+        runs/goal_1339/seed2 --out agents/pretrained/dagger_TwinBody-Goal-v0.pt --validate
 """
 
 from __future__ import annotations
@@ -101,15 +105,27 @@ def member_file(source: str | Path) -> Path:
 
 
 def from_sources(sources: list[str | Path]) -> DAggerEnsemble:
-    """The ensemble of the DAgger policies of ``sources`` (run folders or ``.pt`` files)."""
-    files = [member_file(s) for s in sources]
-    members = [DAggerPolicy.load(f) for f in files]
-    return DAggerEnsemble(members, {"sources": [str(f) for f in files]})
+    """The ensemble of the DAgger policies of ``sources`` (run folders or ``.pt`` files); an
+    ensemble's file adds each of its members (named ``FILE#k`` in the ``sources`` record, one
+    entry per member)."""
+    members: list[DAggerPolicy] = []
+    names: list[str] = []
+    for f in (member_file(s) for s in sources):
+        policy = load_dagger(f)
+        if isinstance(policy, DAggerEnsemble):
+            members += list(policy.members)
+            names += [f"{f}#{k}" for k in range(len(policy.members))]
+        else:
+            members.append(policy)
+            names.append(str(f))
+    return DAggerEnsemble(members, {"sources": names})
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("sources", nargs="+", help="DAgger run folders (their best.pt) or .pt files")
+    parser.add_argument(
+        "sources", nargs="+", help="DAgger run folders (their best.pt) or .pt files (an ensemble's: its members)"
+    )
     parser.add_argument("--out", type=Path, required=True, help="the ensemble's file")
     parser.add_argument(
         "--validate", action="store_true",

@@ -18,6 +18,13 @@ On ``TwinBody-Goal-v0`` the runs train on the goal library, the expert's landing
 ``docs/report/goal_report.json``, and each seed's policy also flies Table I's two drops
 (``TwinBody-Case1-v0``, ``TwinBody-Case2-v0``) and is summarised by goal kind.
 
+With ``--with-members``, the seeds' best also fly as one ensemble with earlier DAgger policies
+(``.pt`` files; an ensemble's file gives its members), recorded as ``ensemble_with_earlier`` beside
+the seeds' own ``ensemble`` (0.19.0's goal DAgger: 0.18.0's shipped ensemble and three new seeds):
+
+    python bench/dagger_seeds.py --env TwinBody-Goal-v0 --runs runs/goal_1339 --as-is \\
+        --with-members OLD_ENSEMBLE.pt --json bench/results/goal_dagger_seeds_1339.json
+
 The last line is the mean over the seeds of DAgger's landings over the expert's.
 """
 
@@ -83,6 +90,10 @@ def main() -> None:
         "--as-is", action="store_true",
         help="fly each run's finished rounds as they are (its best so far), without training the rest",
     )  # fmt: skip
+    parser.add_argument(
+        "--with-members", type=Path, nargs="+", default=[],
+        help="earlier DAgger .pt files (an ensemble's: its members): also fly them and the seeds' best as one",
+    )  # fmt: skip
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
     if args.expert_report is None:
@@ -135,12 +146,13 @@ def main() -> None:
         )
     success = np.array([r["report_success"] for r in runs])
     expert_landed = int(sum(expert.values()))
-    ensemble = None
-    if len(runs) > 1:  # the seeds' best policies as one (agents.ensemble), on the same drops
-        policy = from_sources([args.runs / f"seed{r['seed']}" for r in runs])
-        flown = run_policy(env, policy, drops, "ensemble", progress=False)
-        validated = run_policy(env, policy, run.validation_seeds(), "ensemble validation", progress=False)
-        ensemble = {
+
+    def fly_ensemble(sources: list[Path], name: str) -> dict:
+        """The policies of ``sources`` as one (agents.ensemble) on the report and validation drops."""
+        policy = from_sources(sources)
+        flown = run_policy(env, policy, drops, name, progress=False)
+        validated = run_policy(env, policy, run.validation_seeds(), f"{name} validation", progress=False)
+        record = {
             "members": [r["seed"] for r in runs],
             "validation_success": float(np.mean([r.success for r in validated])),
             "report_success": float(np.mean([r.success for r in flown])),
@@ -148,8 +160,25 @@ def main() -> None:
             "landed_not_by_expert": sum(r.success and not expert[r.seed] for r in flown),
             **(goal_figures(policy, flown) if args.env == GOAL_ENV_ID else {}),
         }
-        print(f"ensemble of the {len(runs)} seeds: validation {ensemble['validation_success']:.0%}, report drops "
-              f"landed {ensemble['report_landed']}/{len(drops)}", flush=True)  # fmt: skip
+        print(f"{name}: validation {record['validation_success']:.0%}, report drops "
+              f"landed {record['report_landed']}/{len(drops)}", flush=True)  # fmt: skip
+        return record
+
+    seeds_best = [args.runs / f"seed{r['seed']}" for r in runs]
+    ensemble = fly_ensemble(seeds_best, f"ensemble of the {len(runs)} seeds") if len(runs) > 1 else None
+    with_earlier = None
+    if args.with_members:
+        with_earlier = fly_ensemble([*args.with_members, *seeds_best], "ensemble with the earlier members")
+        earlier = from_sources(args.with_members)
+        with_earlier["earlier"] = [
+            {
+                "file": name,
+                "seed": m.meta["dagger"]["config"]["seed"],
+                "drops": m.meta["drops"],
+                "validation_success": m.meta["dagger"]["validation_success"],
+            }
+            for name, m in zip(earlier.meta["sources"], earlier.members, strict=True)
+        ]
     summary = {
         "env": args.env,
         "epochs": args.epochs,
@@ -167,6 +196,7 @@ def main() -> None:
         "report_success_max": float(success.max()),
         "runs": runs,
         "ensemble": ensemble,
+        "ensemble_with_earlier": with_earlier,
     }
     print(
         f"DAgger on {len(drops)} report drops over {len(runs)} seeds: {success.mean():.1%} mean "

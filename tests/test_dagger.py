@@ -323,18 +323,25 @@ def test_the_goal_dagger_flies_the_table_i_envs_through_the_observation_layout(t
     np.testing.assert_array_equal(v0.predict(goal_obs)[0], v0.policy.predict(goal_obs[: Obs.size])[0])
 
 
-def test_the_shipped_goal_dagger_is_the_ensemble_of_the_goal_spread() -> None:
-    """The ensemble of the seeds of the goal env's measured spread, each the default recipe on
-    goals at its seed and its run's best round, validated as the spread's JSON records."""
+def test_the_shipped_goal_dagger_is_the_ensemble_of_the_two_goal_spreads() -> None:
+    """The ensemble of the goal env's two measured spreads, the seeds on the first 1,086 solved drops
+    and those on the 1,339, each the default recipe on goals at its seed, its training set and its
+    run's best round, validated as the spreads' JSONs record (``ensemble_with_earlier``)."""
     policy = load_dagger(PRETRAINED_GOAL_DAGGER)
     assert isinstance(policy, DAggerEnsemble) and policy.obs_size == Obs.flat_goal_size
-    spread = json.loads((Path(__file__).parent.parent / "bench" / "results" / "goal_dagger_seeds.json").read_text())
-    assert spread["env"] == GOAL_ENV_ID
-    configs = [DAggerConfig.from_dict(m.meta["dagger"]["config"]) for m in policy.members]
-    assert [c.seed for c in configs] == spread["ensemble"]["members"] == [r["seed"] for r in spread["runs"]]
-    for member, config, run in zip(policy.members, configs, spread["runs"], strict=True):
-        assert config.same_run(DAggerConfig(env_id=GOAL_ENV_ID, seed=config.seed))  # the default recipe on goals
+    results = Path(__file__).parent.parent / "bench" / "results"
+    earlier = json.loads((results / "goal_dagger_seeds.json").read_text())
+    spread = json.loads((results / "goal_dagger_seeds_1339.json").read_text())
+    shipped = spread["ensemble_with_earlier"]
+    assert earlier["env"] == spread["env"] == GOAL_ENV_ID
+    runs = [*earlier["runs"], *spread["runs"]]
+    assert [m["seed"] for m in shipped["earlier"]] + shipped["members"] == [r["seed"] for r in runs]
+    assert [r["drops"] for r in runs] == [1086] * 3 + [1339] * 3
+    for member, run in zip(policy.members, runs, strict=True):
+        config = DAggerConfig.from_dict(member.meta["dagger"]["config"])
+        assert config.same_run(DAggerConfig(env_id=GOAL_ENV_ID, seed=run["seed"]))  # the default recipe on goals
+        assert member.meta["drops"] == run["drops"]
         assert member.meta["dagger"]["validation_success"] == max(run["validation_success"])
-    assert policy.meta["validation_success"] == spread["ensemble"]["validation_success"]
+    assert policy.meta["validation_success"] == shipped["validation_success"]
     obs, _ = make_flat(GOAL_ENV_ID).reset(seed=0)
     assert make_flat(GOAL_ENV_ID).action_space.contains(policy.predict(obs)[0].astype(np.float32))

@@ -104,3 +104,15 @@ def test_the_command_builds_the_file_from_run_folders_and_files(tmp_path: Path, 
     )
     assert ensemble.main([str(run), str(tmp_path / "missing.pt"), "--out", str(tmp_path / "x.pt")]) == 2
     assert "missing.pt does not exist" in capsys.readouterr().err and not (tmp_path / "x.pt").exists()
+
+
+def test_an_ensembles_file_adds_each_of_its_members(tmp_path: Path) -> None:
+    old = tmp_path / "old.pt"
+    DAggerEnsemble([member(0), member(1)]).save(old)
+    member(2).save(tmp_path / "new.pt")
+    grown = from_sources([old, tmp_path / "new.pt"])
+    assert len(grown.members) == 3
+    assert grown.meta["sources"] == [f"{old}#0", f"{old}#1", str(tmp_path / "new.pt")]
+    obs = observations()
+    expected = np.mean([m.predict(obs)[0] for m in (member(0), member(1), member(2))], axis=0)
+    np.testing.assert_allclose(grown.predict(obs)[0], expected, atol=1e-6)
