@@ -147,9 +147,8 @@ def main() -> None:
     success = np.array([r["report_success"] for r in runs])
     expert_landed = int(sum(expert.values()))
 
-    def fly_ensemble(sources: list[Path], name: str) -> dict:
-        """The policies of ``sources`` as one (agents.ensemble) on the report and validation drops."""
-        policy = from_sources(sources)
+    def fly_ensemble(policy, name: str) -> dict:
+        """An ensemble (agents.ensemble) on the report and validation drops."""
         flown = run_policy(env, policy, drops, name, progress=False)
         validated = run_policy(env, policy, run.validation_seeds(), f"{name} validation", progress=False)
         record = {
@@ -165,11 +164,12 @@ def main() -> None:
         return record
 
     seeds_best = [args.runs / f"seed{r['seed']}" for r in runs]
-    ensemble = fly_ensemble(seeds_best, f"ensemble of the {len(runs)} seeds") if len(runs) > 1 else None
+    ensemble = fly_ensemble(from_sources(seeds_best), f"ensemble of the {len(runs)} seeds") if len(runs) > 1 else None
     with_earlier = None
     if args.with_members:
-        with_earlier = fly_ensemble([*args.with_members, *seeds_best], "ensemble with the earlier members")
-        earlier = from_sources(args.with_members)
+        combined = from_sources([*args.with_members, *seeds_best])
+        with_earlier = fly_ensemble(combined, "ensemble with the earlier members")
+        n_earlier = len(combined.members) - len(seeds_best)  # the earlier members come first
         with_earlier["earlier"] = [
             {
                 "file": name,
@@ -177,7 +177,7 @@ def main() -> None:
                 "drops": m.meta["drops"],
                 "validation_success": m.meta["dagger"]["validation_success"],
             }
-            for name, m in zip(earlier.meta["sources"], earlier.members, strict=True)
+            for name, m in zip(combined.meta["sources"][:n_earlier], combined.members[:n_earlier], strict=True)
         ]
     summary = {
         "env": args.env,
