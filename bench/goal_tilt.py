@@ -48,6 +48,7 @@ def initial_errors(seeds: list[int]) -> dict[int, tuple[str, float]]:
 
 
 def band_of(error_deg: float, edges: list[float]) -> str:
+    """The band ``"lo-hi"`` of ``edges`` that holds ``error_deg`` (the last one closed at its top)."""
     for lo, hi in itertools.pairwise(edges):
         if lo <= error_deg < hi or (hi == edges[-1] and error_deg == hi):
             return f"{lo:g}-{hi:g}"
@@ -96,6 +97,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    try:
+        return tabulate(args)
+    except (OSError, ValueError) as err:  # a missing or unreadable file, a run without rounds, a bad band
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+def tabulate(args: argparse.Namespace) -> int:
     report = json.loads(args.report.read_text())
     if report.get("env") != GOAL_ENV_ID:
         print(f"error: {args.report} is a report of {report.get('env')!r}, not {GOAL_ENV_ID}", file=sys.stderr)

@@ -89,3 +89,14 @@ def test_a_report_of_another_env_or_without_the_policy_is_refused(tmp_path: Path
     assert "TwinBody-v0" in capsys.readouterr().err
     assert tilt.main(["--report", str(_report(tmp_path / "b.json", [True] * 12)), "--policy", "sac"]) == 2
     assert "'sac'" in capsys.readouterr().err
+
+
+def test_a_missing_report_a_run_without_rounds_and_a_band_that_misses_a_drop_are_named(tmp_path: Path, capsys) -> None:
+    assert tilt.main(["--report", str(tmp_path / "none.json")]) == 2
+    assert "none.json" in capsys.readouterr().err
+    report = str(_report(tmp_path / "r.json", [True] * 12))
+    (tmp_path / "empty_run").mkdir()
+    assert tilt.main(["--report", report, "--runs", str(tmp_path / "empty_run")]) == 2
+    assert "empty_run holds no finished round" in capsys.readouterr().err
+    assert tilt.main(["--report", report, "--bands", "170,180"]) == 2
+    assert "outside the bands [170.0, 180.0]" in capsys.readouterr().err
