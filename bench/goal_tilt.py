@@ -47,36 +47,42 @@ def initial_errors(seeds: list[int]) -> dict[int, tuple[str, float]]:
     return out
 
 
+def band_labels(edges: list[float]) -> list[str]:
+    """The bands ``"lo-hi"`` between successive ``edges``, lowest first."""
+    return [f"{lo:g}-{hi:g}" for lo, hi in itertools.pairwise(edges)]
+
+
 def band_of(error_deg: float, edges: list[float]) -> str:
-    """The band ``"lo-hi"`` of ``edges`` that holds ``error_deg`` (the last one closed at its top)."""
-    for lo, hi in itertools.pairwise(edges):
+    """The band of ``edges`` that holds ``error_deg`` (the last one closed at its top)."""
+    for label, (lo, hi) in zip(band_labels(edges), itertools.pairwise(edges)):
         if lo <= error_deg < hi or (hi == edges[-1] and error_deg == hi):
-            return f"{lo:g}-{hi:g}"
+            return label
     raise ValueError(f"initial error {error_deg!r} deg is outside the bands {edges}")
 
 
 def count(
     landed: dict[int, bool], drops: dict[int, tuple[str, float]], edges: list[float]
 ) -> dict[str, dict[str, str]]:
-    """``landed/drops`` per goal kind and band."""
+    """``landed/drops`` per goal kind and band, bands lowest first (those without a drop left out)."""
     table: dict[str, dict[str, list[int]]] = {}
     for seed, ok in landed.items():
         kind, error = drops[seed]
         cell = table.setdefault(kind, {}).setdefault(band_of(error, edges), [0, 0])
         cell[0] += int(ok)
         cell[1] += 1
+    labels = band_labels(edges)
     return {
-        k: {b: f"{n}/{m}" for b, (n, m) in sorted(table[k].items(), key=lambda kv: float(kv[0].split("-")[0]))}
-        for k in GOAL_KINDS
-        if k in table
+        k: {b: f"{table[k][b][0]}/{table[k][b][1]}" for b in labels if b in table[k]} for k in GOAL_KINDS if k in table
     }
 
 
-def last_round(run: Path) -> Path:
+def training_flights(run: Path) -> dict[int, bool]:
+    """Each training drop's seed and whether the learner landed it, in the run's last finished round."""
     rounds = sorted((run / "rounds").glob("round_*.npz"), key=lambda p: int(p.stem.split("_")[1]))
     if not rounds:
         raise ValueError(f"{run} holds no finished round (rounds/round_<i>.npz)")
-    return rounds[-1]
+    with np.load(rounds[-1]) as saved:
+        return {int(s): bool(ok) for s, ok in zip(saved["seed"], saved["success"], strict=True)}
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -99,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
         return tabulate(args)
-    except (OSError, ValueError) as err:  # a missing or unreadable file, a run without rounds, a bad band
+    except (OSError, ValueError) as err:  # a missing file, a report it cannot use, a run without rounds, a bad band
         print(f"error: {err}", file=sys.stderr)
         return 2
 
@@ -107,24 +113,22 @@ def main(argv: list[str] | None = None) -> int:
 def tabulate(args: argparse.Namespace) -> int:
     report = json.loads(args.report.read_text())
     if report.get("env") != GOAL_ENV_ID:
-        print(f"error: {args.report} is a report of {report.get('env')!r}, not {GOAL_ENV_ID}", file=sys.stderr)
-        return 2
+        raise ValueError(f"{args.report} is a report of {report.get('env')!r}, not {GOAL_ENV_ID}")
     landed: dict[str, dict[int, bool]] = {}
     for d in report["drops"]:
         landed.setdefault(d["policy"], {})[int(d["seed"])] = bool(d["success"])
     for name in ("expert", args.policy):
         if name not in landed:
-            print(f"error: {args.report} holds no drops of policy {name!r} (it has {sorted(landed)})", file=sys.stderr)
-            return 2
-    flights = {str(run): np.load(last_round(run)) for run in args.runs}
-    seeds = sorted({s for p in landed.values() for s in p} | {int(s) for f in flights.values() for s in f["seed"]})
+            raise ValueError(f"{args.report} holds no drops of policy {name!r} (it has {sorted(landed)})")
+    flights = {str(run): training_flights(run) for run in args.runs}
+    seeds = sorted({s for by_seed in [*landed.values(), *flights.values()] for s in by_seed})
     drops = initial_errors(seeds)
-    out = {"report": str(args.report), "bands_deg": args.edges, "report_drops": {}, "training_flights": {}}
-    for name, by_seed in landed.items():
-        out["report_drops"][name] = count(by_seed, drops, args.edges)
-    for run, f in flights.items():
-        by_seed = {int(s): bool(ok) for s, ok in zip(f["seed"], f["success"])}
-        out["training_flights"][run] = count(by_seed, drops, args.edges)
+    out = {
+        "report": str(args.report),
+        "bands_deg": args.edges,
+        "report_drops": {name: count(by_seed, drops, args.edges) for name, by_seed in landed.items()},
+        "training_flights": {run: count(by_seed, drops, args.edges) for run, by_seed in flights.items()},
+    }
     for title, tables in (("report drops", out["report_drops"]), ("training flights", out["training_flights"])):
         for name, table in tables.items():
             print(f"{title}, {name}:")
