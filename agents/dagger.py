@@ -35,7 +35,9 @@ plans without solving. The drops that do not converge with the margin are left o
 to a turn about the vertical (:func:`features`): gravity and the target's down-facing normal in the
 L frame, the orientation relative to an orientation target, the rates, hinge angles and heights.
 Rotating a drop about the vertical changes neither its fall nor a face target, so the network need
-not learn that symmetry; the mirror symmetry it learns from the doubled data.
+not learn that symmetry; the mirror symmetry it learns from the doubled data. Optional inputs: the
+R-body's vertex heights (``vertex_heights``, ``TwinBody-v0``'s shipped policy) and the target's
+tilt from facing down (``tilt``, the goal env's shipped policy).
 
 A run folder holds ``config.json``, ``library.npz`` (the margin's plans), ``rounds/round_<i>.npz``
 (every labelled step of round ``i``), ``rounds/model_<i>.pt``, ``rounds.json`` (per round: labels,
@@ -55,6 +57,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
+import itertools
 import json
 import shutil
 import sys
@@ -108,6 +111,8 @@ FEATURES = 3 + 3 + 9 + 1 + 3 + 3 + 2 + 2 + 3
 GOAL_FEATURES = FEATURES + 1 + 2 + 2
 #: Features added by ``vertex_heights``: one height per R-body vertex (:func:`vertex_heights`).
 VERTEX_FEATURES = len(VERTEX_SIGNS)
+#: Features added by ``tilt``: the cosine and the sine-scaled axis of the target's tilt (:func:`tilt`).
+TILT_FEATURES = 4
 
 _NOMINAL = TwinBodyParams()
 
@@ -150,11 +155,27 @@ def vertex_heights(obs: th.Tensor) -> th.Tensor:
     return th.cat([abu.reshape(-1, 27), up.abs()], 1) @ _VERTEX_HEIGHT_MAP.to(obs.dtype)
 
 
-def features(obs: th.Tensor, with_vertex_heights: bool = False) -> th.Tensor:
+def tilt(obs: th.Tensor) -> th.Tensor:
+    """How far the face the target puts down is from facing down, ``(n, ≥32) -> (n, 4)``: ``n_L · d_L``
+    and ``n_L × d_L``, with ``n_L`` the L-body normal the target puts down (``-R_target`` last row)
+    and ``d_L`` the world's down in the L frame (``-R_L`` last row).
+
+    The cosine of the angle that the body must still turn through, and the axis of the shortest
+    such turn scaled by its sine (smooth everywhere, zero when the face is down): a product of the
+    two directions that an MLP would otherwise have to learn from thin data. The face goals that
+    need a large turn are where the goal DAgger fits its training drops and misses new ones
+    (``bench/goal_tilt.py``).
+    """
+    n = -obs[:, Obs.R_target][:, 6:9]
+    d = -obs[:, Obs.R_L][:, 6:9]
+    return th.cat([(n * d).sum(1, keepdim=True), th.linalg.cross(n, d)], 1)
+
+
+def features(obs: th.Tensor, with_vertex_heights: bool = False, with_tilt: bool = False) -> th.Tensor:
     """Inputs of the policy network, ``(n, 32) -> (n, FEATURES)`` or, for the goal env's flat
     observation, ``(n, 35) -> (n, GOAL_FEATURES)`` (``VERTEX_FEATURES`` more of each
-    ``with_vertex_heights``), unchanged by a turn of the drop about the vertical (of the L-body and,
-    for an orientation target, of the target with it):
+    ``with_vertex_heights``, ``TILT_FEATURES`` more ``with_tilt``), unchanged by a turn of the drop
+    about the vertical (of the L-body and, for an orientation target, of the target with it):
 
     ``g_L`` (the world's up in the L frame, the last row of ``R_L``), ``n_L`` (the L-body normal
     that the target puts down, ``-R_target`` last row), ``R_Lᵀ R_target`` (orientation targets
@@ -162,7 +183,8 @@ def features(obs: th.Tensor, with_vertex_heights: bool = False) -> th.Tensor:
     ``ω_R``, ``θR``, ``θ̇R``, the height, vertical speed and time to landing; from a goal's
     observation also the hinges-fixed flag, the goal's hinge angles and their distance from the
     present ones ``θR* - θR`` (zeros where the goal leaves the hinges free); ``with_vertex_heights``,
-    last, the R-body's vertex heights above the L-body's lowest point (:func:`vertex_heights`).
+    the R-body's vertex heights above the L-body's lowest point (:func:`vertex_heights`);
+    ``with_tilt``, last, the target's tilt (:func:`tilt`).
     """
     R_L = obs[:, Obs.R_L].reshape(-1, 3, 3)
     R_t = obs[:, Obs.R_target].reshape(-1, 3, 3)
@@ -186,6 +208,7 @@ def features(obs: th.Tensor, with_vertex_heights: bool = False) -> th.Tensor:
             obs[:, Obs.com_height : Obs.time_to_landing + 1],
             *goal,
             *([vertex_heights(obs)] if with_vertex_heights else []),
+            *([tilt(obs)] if with_tilt else []),
         ],
         dim=1,
     )
@@ -202,18 +225,38 @@ class DAggerPolicy(BCPolicy):
     LABEL = "DAgger"
 
     @property
+    def inputs(self) -> tuple[bool, bool, bool]:
+        """``(goal, vertex_heights, tilt)``: whether it flies the goal env's flat observation and
+        which optional :func:`features` it reads, as the width of its input says."""
+        width = self.obs_mean.shape[-1]
+        for goal, vertex, tilted in itertools.product((False, True), repeat=3):
+            size = (GOAL_FEATURES if goal else FEATURES) + VERTEX_FEATURES * vertex + TILT_FEATURES * tilted
+            if size == width:
+                return goal, vertex, tilted
+        raise ValueError(f"a DAgger network with {width} inputs matches no layout of features()")
+
+    @property
     def with_vertex_heights(self) -> bool:
-        """Whether its inputs end with :func:`vertex_heights` (``DAggerConfig.vertex_heights``)."""
-        return self.obs_mean.shape[-1] in (FEATURES + VERTEX_FEATURES, GOAL_FEATURES + VERTEX_FEATURES)
+        """Whether its inputs hold :func:`vertex_heights` (``DAggerConfig.vertex_heights``)."""
+        return self.inputs[1]
+
+    @property
+    def with_tilt(self) -> bool:
+        """Whether its inputs end with :func:`tilt` (``DAggerConfig.tilt``)."""
+        return self.inputs[2]
 
     @property
     def obs_size(self) -> int:
         """The observation it flies: the goal env's flat one (35) if it was trained there, else 32."""
-        width = self.obs_mean.shape[-1] - (VERTEX_FEATURES if self.with_vertex_heights else 0)
-        return Obs.flat_goal_size if width == GOAL_FEATURES else Obs.size
+        return Obs.flat_goal_size if self.inputs[0] else Obs.size
+
+    def features(self, obs: th.Tensor) -> th.Tensor:
+        """Its network's inputs (:func:`features`) of a batch of observations."""
+        _, with_vertex_heights, with_tilt = self.inputs
+        return features(obs, with_vertex_heights, with_tilt)
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
-        return th.tanh(self.net((features(obs, self.with_vertex_heights) - self.obs_mean) / self.obs_std))
+        return th.tanh(self.net((self.features(obs) - self.obs_mean) / self.obs_std))
 
 
 # ---------------------------------------------------------------------- configuration
@@ -248,6 +291,8 @@ class DAggerConfig:
     #: The R-body's vertex heights above the L-body's lowest point among the network's inputs
     #: (:func:`vertex_heights`).
     vertex_heights: bool = False
+    #: The target's tilt from facing down among the network's inputs (:func:`tilt`).
+    tilt: bool = False
     #: Epochs of the round-0 fit; round i makes ``max(1, round(epochs / (i + 1)))`` passes over its
     #: i + 1 rounds of data, about the same work each round. Learning rate cosine from lr to lr_final.
     #: 40 since 0.8.0: over three seeds 52.0% of the report drops against 48.3% with 20
@@ -310,8 +355,9 @@ class DAggerConfig:
     def from_dict(cls, values: dict[str, Any]) -> DAggerConfig:
         """A configuration as :meth:`to_dict` wrote it; one of 0.10.0 or before has no ``clearance``:
         its labels tracked the library's own plans; one of 0.13.0 or before no ``action_noise``: its
-        flights had none; one of 0.16.0 or before no ``vertex_heights``: its network had none."""
-        return cls(**{"clearance": None, "action_noise": 0.0, "vertex_heights": False, **values})
+        flights had none; one of 0.16.0 or before no ``vertex_heights`` and one of 0.20.0 or before no
+        ``tilt``: its network had neither."""
+        return cls(**{"clearance": None, "action_noise": 0.0, "vertex_heights": False, "tilt": False, **values})
 
     @classmethod
     def read(cls, path: Path) -> DAggerConfig:
@@ -556,7 +602,7 @@ class DAggerRun:
             x, y = np.concatenate([x, mirror_observation(x)]), np.concatenate([y, mirror_action(y)])
         x_t = th.as_tensor(x, dtype=th.float32)
         if i == 0:
-            f = features(x_t, cfg.vertex_heights).numpy()
+            f = features(x_t, cfg.vertex_heights, cfg.tilt).numpy()
             meta = {"env_id": cfg.env_id, "library": cfg.library, "drops": len(self.seeds)}
             th.manual_seed(cfg.seed)  # the initial weights
             policy = DAggerPolicy(f.mean(0), np.maximum(f.std(0), 1e-3), cfg.hidden, meta)
@@ -596,6 +642,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--vertex-heights", action="store_true", help="the R-body's vertex heights among the network's inputs"
     )
+    parser.add_argument("--tilt", action="store_true", help="the target's tilt from facing down among the inputs")
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--workers", type=int, default=None, help="rollout processes (default: one per core)")
     parser.add_argument("--torch-threads", type=int, default=None, help="threads of the fits (default 1)")
@@ -618,8 +665,9 @@ def config_from_args(args: argparse.Namespace) -> DAggerConfig:
             raise DAggerError(f"--hidden must be comma-separated integers, got {args.hidden!r}") from None
     if args.no_mirror:
         values["mirror"] = False
-    if args.vertex_heights:
-        values["vertex_heights"] = True
+    for flag in ("vertex_heights", "tilt"):
+        if getattr(args, flag):
+            values[flag] = True
     if args.no_clearance or args.clearance is not None:
         values["clearance"] = None if args.no_clearance else args.clearance
     return DAggerConfig(**values)

@@ -13,10 +13,10 @@ normalisation; their weights are stacked so the ensemble flies as one batched ne
         --out agents/pretrained/dagger_TwinBody-v0.pt --validate
 
 Each argument is a DAgger run folder (its ``best.pt``) or a DAgger ``.pt`` file; an ensemble's file
-adds its members (the goal env's shipped policy is 0.18.0's three members and three new seeds):
+adds its members (0.19.0's goal policy was 0.18.0's three members and three new seeds):
 
     python -m agents.ensemble OLD_ENSEMBLE.pt runs/goal_1339/seed0 runs/goal_1339/seed1 \\
-        runs/goal_1339/seed2 --out agents/pretrained/dagger_TwinBody-Goal-v0.pt --validate
+        runs/goal_1339/seed2 --out six.pt --validate
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import torch as th
 from torch import nn
 
 from agents.bc import TorchPolicy
-from agents.dagger import BEST_FILE, DAggerPolicy, features
+from agents.dagger import BEST_FILE, DAggerPolicy
 
 
 class DAggerEnsemble(TorchPolicy):
@@ -72,7 +72,7 @@ class DAggerEnsemble(TorchPolicy):
         return self.members[0].obs_size
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
-        z = (features(obs, self.members[0].with_vertex_heights)[None] - self.stacked_mean) / self.stacked_std
+        z = (self.members[0].features(obs)[None] - self.stacked_mean) / self.stacked_std
         for j in range(self.layers):
             z = th.baddbmm(getattr(self, f"stacked_b{j}"), z, getattr(self, f"stacked_w{j}"))
             if j < self.layers - 1:

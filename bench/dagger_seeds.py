@@ -85,6 +85,7 @@ def main() -> None:
     parser.add_argument(
         "--vertex-heights", action="store_true", help="the R-body's vertex heights among the network's inputs"
     )
+    parser.add_argument("--tilt", action="store_true", help="the target's tilt from facing down among the inputs")
     parser.add_argument("--workers", type=int, default=None, help="rollout processes of a run that trains")
     parser.add_argument(
         "--as-is", action="store_true",
@@ -110,7 +111,7 @@ def main() -> None:
         config = DAggerConfig(
             env_id=args.env, library=args.library, seed=seed, epochs=args.epochs, workers=args.workers,
             action_noise=args.action_noise, rounds=args.rounds, beta_decay=args.beta_decay,
-            vertex_heights=args.vertex_heights, **margin,
+            vertex_heights=args.vertex_heights, tilt=args.tilt, **margin,
         )  # fmt: skip
         run = DAggerRun(config, args.runs / f"seed{seed}", progress=False)
         if not args.as_is:
@@ -187,6 +188,7 @@ def main() -> None:
         "rounds": config.rounds,
         "beta_decay": config.beta_decay,
         "vertex_heights": config.vertex_heights,
+        "tilt": config.tilt,
         "library": args.library,
         "episodes": len(drops),
         "expert_landed": expert_landed,

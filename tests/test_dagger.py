@@ -174,6 +174,43 @@ def test_a_run_with_vertex_heights_trains_a_policy_that_reads_them(tmp_path: Pat
     assert dagger.config_from_args(dagger.parse_args(["--vertex-heights"])).vertex_heights
 
 
+def test_the_tilt_is_the_turn_left_to_put_the_targets_face_down() -> None:
+    """Its cosine is the angle between the face the target puts down and the downward vertical, its
+    axis the shortest turn's (zero once the face is down); a turn about the vertical leaves it."""
+    env = make_flat(GOAL_ENV_ID)
+    obs = np.stack([env.reset(seed=s)[0] for s in range(8)])
+    t = dagger.tilt(th.as_tensor(obs)).numpy()
+    for o, (c, *axis) in zip(obs, t, strict=True):
+        n = -o[Obs.R_target].reshape(3, 3)[2]  # the L-body normal the target puts down
+        down_world = o[Obs.R_L].reshape(3, 3) @ n
+        assert c == pytest.approx(-down_world[2], abs=1e-6)
+        np.testing.assert_allclose(np.linalg.norm(axis), np.sqrt(max(0.0, 1 - c**2)), atol=1e-6)
+        np.testing.assert_allclose(np.dot(axis, n), 0, atol=1e-6)
+    turned = obs.copy()
+    turned[:, Obs.R_L] = (posture.rotation_from_vector([0, 0, 1.2]) @ obs[:, Obs.R_L].reshape(-1, 3, 3)).reshape(-1, 9)
+    np.testing.assert_allclose(dagger.tilt(th.as_tensor(turned)).numpy(), t, atol=1e-6)
+    landed = obs[:1].copy()  # the L-body turned so that the target's face is down
+    landed[0, Obs.R_L] = obs[0, Obs.R_target]
+    np.testing.assert_allclose(dagger.tilt(th.as_tensor(landed)).numpy(), [[1, 0, 0, 0]], atol=1e-6)
+    f = features(th.as_tensor(obs), with_vertex_heights=True, with_tilt=True)
+    assert f.shape == (8, dagger.GOAL_FEATURES + dagger.VERTEX_FEATURES + dagger.TILT_FEATURES)
+    np.testing.assert_array_equal(f[:, -dagger.TILT_FEATURES :], t)
+
+
+def test_a_run_with_the_tilt_trains_a_policy_that_reads_it(tmp_path: Path) -> None:
+    config = DAggerConfig(rounds=1, clearance=None, tilt=True, **TINY)
+    DAggerRun(config, tmp_path, progress=False).run()
+    policy = DAggerPolicy.load(tmp_path / dagger.BEST_FILE)
+    assert policy.with_tilt and not policy.with_vertex_heights and policy.obs_size == Obs.size
+    assert policy.obs_mean.shape == (dagger.FEATURES + dagger.TILT_FEATURES,)
+    assert DAggerConfig.read(tmp_path / dagger.CONFIG_FILE).tilt
+    assert not DAggerConfig.from_dict({k: v for k, v in config.to_dict().items() if k != "tilt"}).tilt
+    assert dagger.config_from_args(dagger.parse_args(["--tilt"])).tilt
+    odd = DAggerPolicy(np.zeros(dagger.FEATURES + 1), np.ones(dagger.FEATURES + 1), [8], {})
+    with pytest.raises(ValueError, match=f"{dagger.FEATURES + 1} inputs matches no layout"):
+        odd.predict(make_flat("TwinBody-v0").reset(seed=0)[0])
+
+
 def test_policy_files_of_another_kind_are_refused(tiny_run: DAggerRun) -> None:
     with pytest.raises(ValueError, match="holds a dagger model, not a bc one"):
         BCPolicy.load(tiny_run.model_file(0))
@@ -323,25 +360,21 @@ def test_the_goal_dagger_flies_the_table_i_envs_through_the_observation_layout(t
     np.testing.assert_array_equal(v0.predict(goal_obs)[0], v0.policy.predict(goal_obs[: Obs.size])[0])
 
 
-def test_the_shipped_goal_dagger_is_the_ensemble_of_the_two_goal_spreads() -> None:
-    """The ensemble of the goal env's two measured spreads, the seeds on the first 1,086 solved drops
-    and those on the 1,339, each the default recipe on goals at its seed, its training set and its
-    run's best round, validated as the spreads' JSONs record (``ensemble_with_earlier``)."""
+def test_the_shipped_goal_dagger_is_the_ensemble_of_the_tilt_spread() -> None:
+    """The ensemble of the goal spread with the target's tilt among the inputs: each member the
+    default recipe on goals with ``tilt`` at its seed, on all 1,881 solved drops of the goal
+    library of 0.20.0, its run's best round, validated as the spread's JSON records."""
     policy = load_dagger(PRETRAINED_GOAL_DAGGER)
     assert isinstance(policy, DAggerEnsemble) and policy.obs_size == Obs.flat_goal_size
-    results = Path(__file__).parent.parent / "bench" / "results"
-    earlier = json.loads((results / "goal_dagger_seeds.json").read_text())
-    spread = json.loads((results / "goal_dagger_seeds_1339.json").read_text())
-    shipped = spread["ensemble_with_earlier"]
-    assert earlier["env"] == spread["env"] == GOAL_ENV_ID
-    runs = [*earlier["runs"], *spread["runs"]]
-    assert [m["seed"] for m in shipped["earlier"]] + shipped["members"] == [r["seed"] for r in runs]
-    assert [r["drops"] for r in runs] == [1086] * 3 + [1339] * 3
-    for member, run in zip(policy.members, runs, strict=True):
+    spread = json.loads((Path(__file__).parent.parent / "bench" / "results" / "goal_dagger_seeds_tilt.json").read_text())
+    assert spread["env"] == GOAL_ENV_ID and spread["tilt"] and not spread["vertex_heights"]
+    assert spread["ensemble"]["members"] == [r["seed"] for r in spread["runs"]]
+    for member, run in zip(policy.members, spread["runs"], strict=True):
+        assert member.with_tilt and not member.with_vertex_heights
         config = DAggerConfig.from_dict(member.meta["dagger"]["config"])
-        assert config.same_run(DAggerConfig(env_id=GOAL_ENV_ID, seed=run["seed"]))  # the default recipe on goals
-        assert member.meta["drops"] == run["drops"]
+        assert config.same_run(DAggerConfig(env_id=GOAL_ENV_ID, seed=run["seed"], tilt=True, drops=config.drops))
+        assert config.drops in (None, 1881) and member.meta["drops"] == run["drops"] == 1881
         assert member.meta["dagger"]["validation_success"] == max(run["validation_success"])
-    assert policy.meta["validation_success"] == shipped["validation_success"]
+    assert policy.meta["validation_success"] == spread["ensemble"]["validation_success"]
     obs, _ = make_flat(GOAL_ENV_ID).reset(seed=0)
     assert make_flat(GOAL_ENV_ID).action_space.contains(policy.predict(obs)[0].astype(np.float32))

@@ -11,7 +11,7 @@ import torch as th
 
 from agents import ensemble
 from agents.bc import PRETRAINED_BC, BCPolicy
-from agents.dagger import FEATURES, GOAL_FEATURES, VERTEX_FEATURES, DAggerPolicy
+from agents.dagger import FEATURES, GOAL_FEATURES, TILT_FEATURES, VERTEX_FEATURES, DAggerPolicy
 from agents.ensemble import DAggerEnsemble, from_sources, load_dagger
 from agents.registry import POLICIES
 from agents.residual import load_imitation
@@ -54,6 +54,14 @@ def test_members_with_vertex_heights_fly_as_one_network() -> None:
     both = DAggerEnsemble(members)
     obs = observations()
     assert both.obs_size == 32 and all(m.with_vertex_heights for m in members)
+    np.testing.assert_allclose(both.predict(obs)[0], np.mean([m.predict(obs)[0] for m in members], 0), atol=1e-6)
+
+
+def test_goal_members_with_the_tilt_fly_as_one_network() -> None:
+    members = [member(s, size=GOAL_FEATURES + TILT_FEATURES) for s in range(2)]
+    both = DAggerEnsemble(members)
+    obs = observations(GOAL_ENV_ID, 3)
+    assert both.obs_size == 35 and all(m.with_tilt and not m.with_vertex_heights for m in members)
     np.testing.assert_allclose(both.predict(obs)[0], np.mean([m.predict(obs)[0] for m in members], 0), atol=1e-6)
 
 
