@@ -113,6 +113,11 @@ GOAL_FEATURES = FEATURES + 1 + 2 + 2
 VERTEX_FEATURES = len(VERTEX_SIGNS)
 #: Features added by ``tilt``: the cosine and the sine-scaled axis of the target's tilt (:func:`tilt`).
 TILT_FEATURES = 4
+#: The width of every layout of :func:`features`: ``(goal, vertex_heights, tilt)`` by width.
+_LAYOUTS = {
+    (GOAL_FEATURES if goal else FEATURES) + VERTEX_FEATURES * vertex + TILT_FEATURES * tilted: (goal, vertex, tilted)
+    for goal, vertex, tilted in itertools.product((False, True), repeat=3)
+}
 
 _NOMINAL = TwinBodyParams()
 
@@ -229,11 +234,9 @@ class DAggerPolicy(BCPolicy):
         """``(goal, vertex_heights, tilt)``: whether it flies the goal env's flat observation and
         which optional :func:`features` it reads, as the width of its input says."""
         width = self.obs_mean.shape[-1]
-        for goal, vertex, tilted in itertools.product((False, True), repeat=3):
-            size = (GOAL_FEATURES if goal else FEATURES) + VERTEX_FEATURES * vertex + TILT_FEATURES * tilted
-            if size == width:
-                return goal, vertex, tilted
-        raise ValueError(f"a DAgger network with {width} inputs matches no layout of features()")
+        if width not in _LAYOUTS:
+            raise ValueError(f"a DAgger network with {width} inputs matches no layout of features()")
+        return _LAYOUTS[width]
 
     @property
     def with_vertex_heights(self) -> bool:
