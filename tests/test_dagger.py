@@ -360,21 +360,28 @@ def test_the_goal_dagger_flies_the_table_i_envs_through_the_observation_layout(t
     np.testing.assert_array_equal(v0.predict(goal_obs)[0], v0.policy.predict(goal_obs[: Obs.size])[0])
 
 
-def test_the_shipped_goal_dagger_is_the_ensemble_of_the_tilt_spread() -> None:
-    """The ensemble of the goal spread with the target's tilt among the inputs: each member the
-    default recipe on goals with ``tilt`` at its seed, on all 1,881 solved drops of the goal
-    library of 0.20.0, its run's best round, validated as the spread's JSON records."""
+def test_the_shipped_goal_dagger_is_the_ensemble_of_the_two_tilt_spreads() -> None:
+    """The four seeds with the target's tilt among the inputs: 0.21.0's two on the 1,881 solved
+    drops of 0.20.0's goal library, then 0.22.0's two on all 2,593 of 0.21.0's; each member the
+    default goal recipe with ``tilt`` at its seed, its run's best round, validated as the spreads'
+    JSONs record (the newer spread's ``ensemble_with_earlier`` is this ensemble)."""
     policy = load_dagger(PRETRAINED_GOAL_DAGGER)
     assert isinstance(policy, DAggerEnsemble) and policy.obs_size == Obs.flat_goal_size
-    spread = json.loads((Path(__file__).parent.parent / "bench" / "results" / "goal_dagger_seeds_tilt.json").read_text())
-    assert spread["env"] == GOAL_ENV_ID and spread["tilt"] and not spread["vertex_heights"]
-    assert spread["ensemble"]["members"] == [r["seed"] for r in spread["runs"]]
-    for member, run in zip(policy.members, spread["runs"], strict=True):
+    results = Path(__file__).parent.parent / "bench" / "results"
+    older = json.loads((results / "goal_dagger_seeds_tilt.json").read_text())
+    newer = json.loads((results / "goal_dagger_seeds_tilt2593.json").read_text())
+    for spread in (older, newer):
+        assert spread["env"] == GOAL_ENV_ID and spread["tilt"] and not spread["vertex_heights"]
+    combined = newer["ensemble_with_earlier"]
+    assert [m["seed"] for m in combined["earlier"]] == [r["seed"] for r in older["runs"]]
+    assert combined["members"] == [r["seed"] for r in newer["runs"]]
+    runs = [(r, 1881) for r in older["runs"]] + [(r, 2593) for r in newer["runs"]]
+    for member, (run, drops) in zip(policy.members, runs, strict=True):
         assert member.with_tilt and not member.with_vertex_heights
         config = DAggerConfig.from_dict(member.meta["dagger"]["config"])
         assert config.same_run(DAggerConfig(env_id=GOAL_ENV_ID, seed=run["seed"], tilt=True, drops=config.drops))
-        assert config.drops in (None, 1881) and member.meta["drops"] == run["drops"] == 1881
+        assert config.drops in (None, drops) and member.meta["drops"] == run["drops"] == drops
         assert member.meta["dagger"]["validation_success"] == max(run["validation_success"])
-    assert policy.meta["validation_success"] == spread["ensemble"]["validation_success"]
+    assert policy.meta["validation_success"] == combined["validation_success"]
     obs, _ = make_flat(GOAL_ENV_ID).reset(seed=0)
     assert make_flat(GOAL_ENV_ID).action_space.contains(policy.predict(obs)[0].astype(np.float32))
