@@ -620,6 +620,18 @@ class DAggerRun:
 
 
 # ---------------------------------------------------------------------- command line
+#: The optional inputs of :func:`features`, as ``DAggerConfig`` fields and command-line flags.
+INPUT_FLAGS = ("vertex_heights", "tilt")
+
+
+def add_input_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--vertex-heights`` and ``--tilt`` (:data:`INPUT_FLAGS`), for every command that configures a run."""
+    parser.add_argument(
+        "--vertex-heights", action="store_true", help="the R-body's vertex heights among the network's inputs"
+    )
+    parser.add_argument("--tilt", action="store_true", help="the target's tilt from facing down among the inputs")
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     defaults = DAggerConfig()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -642,10 +654,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )  # fmt: skip
     parser.add_argument("--no-clearance", action="store_true", help="the library's plans as they are (1 mm)")
     parser.add_argument("--no-mirror", action="store_true", help="do not add the mirror images")
-    parser.add_argument(
-        "--vertex-heights", action="store_true", help="the R-body's vertex heights among the network's inputs"
-    )
-    parser.add_argument("--tilt", action="store_true", help="the target's tilt from facing down among the inputs")
+    add_input_arguments(parser)
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--workers", type=int, default=None, help="rollout processes (default: one per core)")
     parser.add_argument("--torch-threads", type=int, default=None, help="threads of the fits (default 1)")
@@ -668,7 +677,7 @@ def config_from_args(args: argparse.Namespace) -> DAggerConfig:
             raise DAggerError(f"--hidden must be comma-separated integers, got {args.hidden!r}") from None
     if args.no_mirror:
         values["mirror"] = False
-    for flag in ("vertex_heights", "tilt"):
+    for flag in INPUT_FLAGS:
         if getattr(args, flag):
             values[flag] = True
     if args.no_clearance or args.clearance is not None:

@@ -38,7 +38,7 @@ import gymnasium as gym
 import numpy as np
 
 import evaluate
-from agents.dagger import BEST_FILE, DAggerConfig, DAggerPolicy, DAggerRun
+from agents.dagger import BEST_FILE, DAggerConfig, DAggerPolicy, DAggerRun, add_input_arguments
 from agents.ensemble import from_sources
 from agents.evaluation import run_policy
 from agents.registry import POLICIES, for_observation
@@ -82,10 +82,7 @@ def main() -> None:
         "--beta-decay", type=float, default=DAggerConfig().beta_decay,
         help="the recipe's β_i = BETA_DECAY**i (1: the expert flies every round, DART's repeated noisy flights)",
     )  # fmt: skip
-    parser.add_argument(
-        "--vertex-heights", action="store_true", help="the R-body's vertex heights among the network's inputs"
-    )
-    parser.add_argument("--tilt", action="store_true", help="the target's tilt from facing down among the inputs")
+    add_input_arguments(parser)
     parser.add_argument("--workers", type=int, default=None, help="rollout processes of a run that trains")
     parser.add_argument(
         "--as-is", action="store_true",
