@@ -592,18 +592,22 @@ class DAggerRun:
         """Epochs of round ``i``'s fit over the aggregate of rounds 0..i."""
         return max(1, round(self.config.epochs / (i + 1)))
 
-    def fit(self, i: int) -> tuple[DAggerPolicy, list[float]]:
-        """Refit on rounds 0..i (and their mirror images), warm-started from round i - 1."""
-        cfg = self.config
+    def aggregate(self, i: int) -> tuple[th.Tensor, th.Tensor]:
+        """The observations and labels of rounds 0..i (and their mirror images): what round i fits."""
         obs, labels = [], []
         for j in range(i + 1):
             with np.load(self.round_file(j)) as saved:
                 obs.append(saved["obs"])
                 labels.append(saved["label"])
         x, y = np.concatenate(obs), np.concatenate(labels).astype(np.float32)
-        if cfg.mirror:
+        if self.config.mirror:
             x, y = np.concatenate([x, mirror_observation(x)]), np.concatenate([y, mirror_action(y)])
-        x_t = th.as_tensor(x, dtype=th.float32)
+        return th.as_tensor(x, dtype=th.float32), th.as_tensor(y)
+
+    def fit(self, i: int) -> tuple[DAggerPolicy, list[float]]:
+        """Refit on rounds 0..i (and their mirror images), warm-started from round i - 1."""
+        cfg = self.config
+        x_t, y_t = self.aggregate(i)
         if i == 0:
             f = features(x_t, cfg.vertex_heights, cfg.tilt).numpy()
             meta = {"env_id": cfg.env_id, "library": cfg.library, "drops": len(self.seeds)}
@@ -613,7 +617,7 @@ class DAggerRun:
             policy = DAggerPolicy.load(self.model_file(i - 1))
         rng = np.random.default_rng([cfg.seed, i])
         losses = fit(
-            policy, x_t, th.as_tensor(y), self.passes(i), cfg.batch_size, cfg.lr, rng,
+            policy, x_t, y_t, self.passes(i), cfg.batch_size, cfg.lr, rng,
             lr_final=cfg.lr_final, progress=self.progress, desc=f"round {i} fit",
         )  # fmt: skip
         return policy.eval(), losses

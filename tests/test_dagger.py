@@ -360,28 +360,90 @@ def test_the_goal_dagger_flies_the_table_i_envs_through_the_observation_layout(t
     np.testing.assert_array_equal(v0.predict(goal_obs)[0], v0.policy.predict(goal_obs[: Obs.size])[0])
 
 
-def test_the_shipped_goal_dagger_is_the_ensemble_of_the_two_tilt_spreads() -> None:
+def test_the_shipped_goal_dagger_is_the_two_tilt_spreads_and_two_refits() -> None:
     """The four seeds with the target's tilt among the inputs: 0.21.0's two on the 1,881 solved
     drops of 0.20.0's goal library, then 0.22.0's two on all 2,593 of 0.21.0's; each member the
     default goal recipe with ``tilt`` at its seed, its run's best round, validated as the spreads'
-    JSONs record (the newer spread's ``ensemble_with_earlier`` is this ensemble)."""
+    JSONs record (the newer spread's ``ensemble_with_earlier`` is these four). Then 0.23.0's two
+    refits of the seed-2 run's six rounds (``bench/dagger_refit.py``), as their JSONs record."""
     policy = load_dagger(PRETRAINED_GOAL_DAGGER)
     assert isinstance(policy, DAggerEnsemble) and policy.obs_size == Obs.flat_goal_size
     results = Path(__file__).parent.parent / "bench" / "results"
     older = json.loads((results / "goal_dagger_seeds_tilt.json").read_text())
     newer = json.loads((results / "goal_dagger_seeds_tilt2593.json").read_text())
+    refits = [json.loads((results / f"goal_dagger_refit_{arm}.json").read_text()) for arm in ("fresh512", "longer")]
     for spread in (older, newer):
         assert spread["env"] == GOAL_ENV_ID and spread["tilt"] and not spread["vertex_heights"]
     combined = newer["ensemble_with_earlier"]
     assert [m["seed"] for m in combined["earlier"]] == [r["seed"] for r in older["runs"]]
     assert combined["members"] == [r["seed"] for r in newer["runs"]]
     runs = [(r, 1881) for r in older["runs"]] + [(r, 2593) for r in newer["runs"]]
-    for member, (run, drops) in zip(policy.members, runs, strict=True):
-        assert member.with_tilt and not member.with_vertex_heights
+    assert len(policy.members) == len(runs) + len(refits)
+    for member, (run, drops) in zip(policy.members, runs):
+        assert member.with_tilt and not member.with_vertex_heights and "refit" not in member.meta
         config = DAggerConfig.from_dict(member.meta["dagger"]["config"])
         assert config.same_run(DAggerConfig(env_id=GOAL_ENV_ID, seed=run["seed"], tilt=True, drops=config.drops))
         assert config.drops in (None, drops) and member.meta["drops"] == run["drops"] == drops
         assert member.meta["dagger"]["validation_success"] == max(run["validation_success"])
-    assert policy.meta["validation_success"] == combined["validation_success"]
+    seed2 = next(r for r in newer["runs"] if r["seed"] == 2)
+    for member, refit in zip(policy.members[len(runs) :], refits, strict=True):
+        assert member.with_tilt and member.hidden == refit["hidden"]
+        assert refit["run"].endswith("seed2") and member.meta["dagger"]["config"]["seed"] == seed2["seed"] == 2
+        assert refit["round"] == member.meta["dagger"]["round"] == len(seed2["validation_success"]) - 1
+        recorded = {k: member.meta["refit"][k] for k in ("round", "hidden", "continue", "epochs", "lr", "lr_final", "seed")}
+        assert recorded == {k: refit[k] for k in recorded}
+        assert member.meta["refit"]["validation_success"] == refit["validation_landed"] / refit["validation_drops"]
+    members_validation = [m.meta.get("refit", m.meta["dagger"])["validation_success"] for m in policy.members]
+    assert policy.meta["members_validation_success"] == members_validation
     obs, _ = make_flat(GOAL_ENV_ID).reset(seed=0)
     assert make_flat(GOAL_ENV_ID).action_space.contains(policy.predict(obs)[0].astype(np.float32))
+
+
+def _refit_bench():
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "dagger_refit.py"
+    spec = importlib.util.spec_from_file_location("dagger_refit", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_aggregate_is_every_round_so_far_and_its_mirror_images(tiny_run: DAggerRun) -> None:
+    x, y = tiny_run.aggregate(1)
+    assert len(x) == len(y) == tiny_run.log[1]["aggregate"]
+    half = len(x) // 2
+    np.testing.assert_allclose(x[half:].numpy(), mirror_observation(x[:half].numpy()), atol=1e-6)
+    with np.load(tiny_run.round_file(0)) as saved:
+        np.testing.assert_allclose(y[: len(saved["label"])].numpy(), saved["label"], atol=1e-7)
+
+
+def test_a_refit_of_a_run_is_a_policy_file_scored_on_the_runs_validation_drops(
+    tiny_run: DAggerRun, tmp_path: Path, capsys
+) -> None:
+    refit = _refit_bench()
+    out, record = tmp_path / "wide.pt", tmp_path / "wide.json"
+    args = ["--run", str(tiny_run.dir), "--hidden", "48,48", "--epochs", "2", "--out", str(out), "--json", str(record)]
+    assert refit.main([*args, "--no-progress"]) == 0
+    result = json.loads(record.read_text())
+    policy = DAggerPolicy.load(out)
+    assert policy.hidden == [48, 48] and policy.meta["refit"]["round"] == tiny_run.done() - 1
+    assert result["labels"] == tiny_run.log[-1]["aggregate"] and result["validation_drops"] == TINY["eval_episodes"]
+    assert result["round_validation_landed"] == round(tiny_run.log[-1]["validation_success"] * TINY["eval_episodes"])
+    # the input scaling is the run's: the refit reads observations as the run's own model does
+    th.testing.assert_close(policy.obs_mean, DAggerPolicy.load(tiny_run.model_file(1)).obs_mean)
+    assert capsys.readouterr().out.strip().splitlines()[-1].startswith("refit_validation_ratio: ")
+    with pytest.raises(SystemExit, match="--round must name a finished round"):
+        refit.main(["--run", str(tiny_run.dir), "--round", "2", "--out", str(out), "--no-progress"])
+    with pytest.raises(SystemExit, match="is not a DAgger run folder"):
+        refit.main(["--run", str(tmp_path), "--out", str(out), "--no-progress"])
+    for bad, message in (
+        (["--epochs", "0"], "--epochs must be at least 1, got 0"),
+        (["--lr", "-1"], "--lr and --lr-final must be > 0, got -1.0"),
+        (["--continue", "--hidden", "8"], "--continue keeps the run's network"),
+    ):
+        with pytest.raises(SystemExit):
+            refit.main(["--run", str(tiny_run.dir), "--out", str(out), *bad])
+        assert message in capsys.readouterr().err
+    with pytest.raises(DAggerError, match="--hidden must be comma-separated integers, got 'wide'"):
+        refit.main(["--run", str(tiny_run.dir), "--out", str(out), "--hidden", "wide"])
