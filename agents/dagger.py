@@ -636,6 +636,14 @@ def add_input_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tilt", action="store_true", help="the target's tilt from facing down among the inputs")
 
 
+def parse_hidden(text: str) -> list[int]:
+    """``--hidden``'s layer sizes from ``"512,512,512"`` (their sign is :class:`DAggerConfig`'s check)."""
+    try:
+        return [int(h) for h in text.split(",")]
+    except ValueError:
+        raise DAggerError(f"--hidden must be comma-separated integers, got {text!r}") from None
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     defaults = DAggerConfig()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -675,10 +683,7 @@ def config_from_args(args: argparse.Namespace) -> DAggerConfig:
         if getattr(args, name) is not None:
             values[name] = getattr(args, name)
     if args.hidden is not None:
-        try:
-            values["hidden"] = [int(h) for h in args.hidden.split(",")]
-        except ValueError:
-            raise DAggerError(f"--hidden must be comma-separated integers, got {args.hidden!r}") from None
+        values["hidden"] = parse_hidden(args.hidden)
     if args.no_mirror:
         values["mirror"] = False
     for flag in INPUT_FLAGS:

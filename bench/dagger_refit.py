@@ -10,9 +10,9 @@ run's ``rounds.json`` already scores for the run's own model of that round:
 - ``--continue``: the run's model of that round, fitted ``--epochs`` more passes.
 
     python bench/dagger_refit.py --run runs/goal_tilt2593/seed2 --hidden 1024,1024,1024 --epochs 10 \\
-        --out runs/refit/wide.pt --json bench/results/dagger_refit_wide.json
+        --out runs/refit/wide.pt --json bench/results/goal_dagger_refit_wide.json
     python bench/dagger_refit.py --run runs/goal_tilt2593/seed2 --continue --epochs 20 --lr 3e-4 \\
-        --lr-final 1e-5 --out runs/refit/longer.pt --json bench/results/dagger_refit_longer.json
+        --lr-final 1e-5 --out runs/refit/longer.pt --json bench/results/goal_dagger_refit_longer.json
 
 The refit is a policy file like the run's (``evaluate.py --dagger-model OUT``): judge it on drops
 it was not selected on. The last line is the refit's validation landings over the run's model's.
@@ -23,13 +23,14 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch as th
 
 from agents.bc import fit
-from agents.dagger import CONFIG_FILE, DAggerConfig, DAggerError, DAggerPolicy, DAggerRun
+from agents.dagger import CONFIG_FILE, DAggerConfig, DAggerPolicy, DAggerRun, parse_hidden
 from agents.evaluation import run_policy
 from twinbody_gym.wrappers import make_flat
 
@@ -72,12 +73,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.warm:
         policy, hidden = start, start.hidden
     else:
-        try:
-            hidden = run.config.hidden if args.hidden is None else [int(h) for h in args.hidden.split(",")]
-        except ValueError:
-            raise DAggerError(f"--hidden must be comma-separated integers, got {args.hidden!r}") from None
-        if not hidden or min(hidden) < 1:
-            raise DAggerError(f"--hidden must be positive layer sizes, got {args.hidden!r}")
+        hidden = run.config.hidden
+        if args.hidden is not None:  # checked as a run's configuration checks its own
+            hidden = replace(run.config, hidden=parse_hidden(args.hidden)).hidden
         policy = DAggerPolicy(start.obs_mean.numpy(), start.obs_std.numpy(), hidden, dict(start.meta))
     x, y = run.aggregate(i)
     started = time.time()

@@ -447,3 +447,5 @@ def test_a_refit_of_a_run_is_a_policy_file_scored_on_the_runs_validation_drops(
         assert message in capsys.readouterr().err
     with pytest.raises(DAggerError, match="--hidden must be comma-separated integers, got 'wide'"):
         refit.main(["--run", str(tiny_run.dir), "--out", str(out), "--hidden", "wide"])
+    with pytest.raises(DAggerError, match=r"hidden must be positive layer sizes, got \[48, 0\]"):
+        refit.main(["--run", str(tiny_run.dir), "--out", str(out), "--hidden", "48,0"])
