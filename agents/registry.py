@@ -108,19 +108,35 @@ def _imitation(kind: str) -> Callable[[gym.Env | None, Path | None, int], Any]:
     return load
 
 
-def make_expert(env: gym.Env | None, path: Path | None = None, drops: int = 1, replanning: bool = False) -> Any:
+def make_expert(
+    env: gym.Env | None,
+    path: Path | None = None,
+    drops: int = 1,
+    replanning: bool = False,
+    guided: bool = False,
+    **kwargs: Any,
+) -> Any:
     """The optimal-control expert for ``env`` (Table III's weights for a Table I case), compiled to C
     when it will plan enough drops to pay for it, and compiled before the clock runs; with
-    ``replanning``, the expert that re-plans in flight (:mod:`twinbody_gym.replanning`)."""
+    ``replanning``, the expert that re-plans in flight (:mod:`twinbody_gym.replanning`); with
+    ``guided``, the expert whose first plans start from the shipped DAgger's flights
+    (:func:`agents.warm_start.guided_expert`). ``kwargs`` go to the expert (a bench's arms)."""
     from twinbody_gym.expert import ExpertPolicy
     from twinbody_gym.ocp import JIT_MIN_SOLVES, Weights
     from twinbody_gym.replanning import ReplanningExpert
 
     base = env.unwrapped
-    weights = Weights.for_case(base.case) if base.case else None
-    cls = ReplanningExpert if replanning else ExpertPolicy
-    # The re-plans' time budgets are met only by compiled dynamics: the replanner always is.
-    expert = cls.for_env(env, weights=weights, jit=replanning or drops >= JIT_MIN_SOLVES)
+    kwargs.setdefault("weights", Weights.for_case(base.case) if base.case else None)
+    # The re-plans' time budgets are met only by compiled dynamics: the replanner always is, and
+    # so is the guided expert, whose first plan has a time budget.
+    jit = replanning or guided or drops >= JIT_MIN_SOLVES
+    if guided:
+        from agents.warm_start import guided_expert
+
+        dagger = for_observation(_imitation("dagger")(env, None, drops), POLICIES["dagger"], env)
+        expert = guided_expert(env, dagger, jit=jit, **kwargs)
+    else:
+        expert = (ReplanningExpert if replanning else ExpertPolicy).for_env(env, jit=jit, **kwargs)
     expert.compile()  # the decision times are those of solves, not of the compiler
     return expert
 
@@ -175,6 +191,9 @@ POLICIES: dict[str, PolicyEntry] = {
         ),
         PolicyEntry("expert", make_expert, per_env=True),
         PolicyEntry("expert_replan", lambda env, path, drops=1: make_expert(env, path, drops, True), per_env=True),
+        PolicyEntry(
+            "expert_guided", lambda env, path, drops=1: make_expert(env, path, drops, guided=True), per_env=True
+        ),
         PolicyEntry("bc", _imitation("bc"), PRETRAINED_BC, "--bc-model", obs_size=Obs.size),
         PolicyEntry("zero", lambda env, path, drops=1: ZeroTorquePolicy()),
         # A fresh generator per env: each env's draws are reproducible on their own.

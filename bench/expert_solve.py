@@ -9,6 +9,10 @@ Arms (each an :class:`~twinbody_gym.expert.ExpertPolicy` configuration):
 * ``budget``: the same with at most 300 IPOPT iterations per plan (``iteration_budget``);
 * ``reordered``: ``library`` with the ``relaxed`` stage moved before ``continuation`` and ``loops``;
 * ``reordered_budget``: the same with the 300-iteration budget.
+* ``guided``: ``library`` whose first plan starts from the shipped DAgger's flight of the drop,
+  with the relaxed margins from it before the library (:mod:`agents.warm_start`), within 1.6 s;
+* ``guided_unbudgeted``: the same without the time budget;
+* ``guided_after_library``: ``guided`` with the relaxed margins from the flight after the library.
 
 Drop ``i`` is ``env.reset(seed=i)``: drops 0-99 are the bench drops, 0-199 the report's
 (``--first-seed`` moves them, e.g. to drops the report never flies, to tune on). For each arm
@@ -61,6 +65,7 @@ from twinbody_gym.seeds import DEMO_SOLVE_SEED
 from twinbody_gym.wrappers import make_flat
 
 REORDERED = ("warm_start", "library", "soft", "relaxed", "continuation", "loops")
+GUIDED_AFTER_LIBRARY = ("warm_start", "library", "warm_relaxed", "soft", "continuation", "loops", "relaxed")
 ARMS = {
     "psi": {"terminal": TerminalSet.exact(), "library": None},
     "criterion": {"terminal": None, "library": None},
@@ -69,6 +74,10 @@ ARMS = {
     # The relaxed margins tried before the cascade's later soft starts (continuation, loops).
     "reordered": {"terminal": None, "library": "default", "stages": REORDERED},
     "reordered_budget": {"terminal": None, "library": "default", "stages": REORDERED, "iteration_budget": 300},
+    # The expert guided by the shipped DAgger's flight (agents.warm_start), with its time budget, and without it.
+    "guided": {"guided": True},
+    "guided_unbudgeted": {"guided": True, "time_budget": None},
+    "guided_after_library": {"guided": True, "stages": GUIDED_AFTER_LIBRARY},
 }
 BENCH_DROPS = 100
 _EXPERTS: dict[str, ExpertPolicy] = {}
@@ -76,7 +85,13 @@ _EXPERTS: dict[str, ExpertPolicy] = {}
 
 def _expert(arm: str, env: gym.Env) -> ExpertPolicy:
     if arm not in _EXPERTS:
-        expert = ExpertPolicy.for_env(env, jit=True, **ARMS[arm])
+        kwargs = dict(ARMS[arm])
+        if kwargs.pop("guided", False):
+            from agents.registry import make_expert
+
+            expert = make_expert(env, drops=BENCH_DROPS, guided=True, **kwargs)  # compiled, untimed
+        else:
+            expert = ExpertPolicy.for_env(env, jit=True, **kwargs)
         seconds = expert.ocp.compile()  # once per process, outside the timed plans
         if seconds:
             print(f"compiling the dynamics and their derivatives (once per process): {seconds:.1f} s", flush=True)

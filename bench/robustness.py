@@ -44,6 +44,7 @@ import twinbody_gym  # noqa: F401  (registers the envs)
 from agents.dagger import LABEL_CLEARANCE
 from agents.evaluation import run_episode, wilson_interval
 from agents.registry import POLICIES, PolicyLoadError
+from agents.warm_start import GUIDED_STAGES, GUIDED_TIME_BUDGET, PolicyGuess
 from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.library import PlanLibrary
@@ -67,7 +68,10 @@ POLICY_NAMES = ("expert", "expert_replan", "dagger", "sac", "sac_robust")
 #: ``expert_margin``, the plan-once expert with plans that end with the R-body 4 mm clear of the
 #: L-body's lowest point (the DAgger labels' margin) instead of 1 mm: where the two experts differ,
 #: it is mostly which body touches first; ``expert_replan_margin``, ``expert_replan_iterations``
-#: with that margin (its first plan's terminal set, which its re-plans keep).
+#: with that margin (its first plan's terminal set, which its re-plans keep); ``expert_guided``,
+#: the plan-once expert whose first plan starts from the shipped DAgger's flight of the nominal
+#: drop within 1.6 s (:mod:`agents.warm_start`), and ``expert_replan_guided``, ``expert_replan``
+#: with that first plan.
 EXPERTS = (
     "expert",
     "expert_replan",
@@ -76,14 +80,19 @@ EXPERTS = (
     "expert_replan_iterations",
     "expert_margin",
     "expert_replan_margin",
+    "expert_guided",
+    "expert_replan_guided",
 )
 #: The experts that plan once.
-PLAN_ONCE = ("expert", "expert_margin")
+PLAN_ONCE = ("expert", "expert_margin", "expert_guided")
+#: The experts whose first plan starts from the shipped DAgger's flight.
+GUIDED = ("expert_guided", "expert_replan_guided")
 #: Each expert's first-plan solver's arguments besides the library and ``jit`` (none: the defaults,
 #: no time budget).
 OCP_KWARGS: dict[str, dict[str, Any]] = {
     "expert_replan": {"time_budget": FIRST_PLAN_BUDGET},
     **{name: {"terminal": TerminalSet(clearance=LABEL_CLEARANCE)} for name in ("expert_margin", "expert_replan_margin")},
+    **{name: {"time_budget": GUIDED_TIME_BUDGET, "stages": GUIDED_STAGES} for name in GUIDED},
 }
 #: Each expert's arguments besides the solvers.
 EXPERT_KWARGS: dict[str, dict[str, float]] = {
@@ -108,6 +117,7 @@ _ENVS: dict[str, gym.Env] = {}
 _OCPS: dict[str, LandingOCP] = {}  # per expert kind: the first plan's solver, its NLPs reused across conditions
 _REPLANNERS: dict[str, LandingOCP] = {}  # per re-planning expert: the re-plans' solver
 _LEARNED: dict[str, Any] = {}
+_GUESS: dict[str, PolicyGuess] = {}  # the guided experts' shared proposal (the shipped DAgger's flight)
 
 
 def _env(name: str, perturbations: Perturbations) -> gym.Env:
@@ -123,9 +133,13 @@ def _expert(policy: str, env: gym.Env) -> ExpertPolicy:
         library = PlanLibrary.default(base.params, base.dt, base.default_target.face)
         _OCPS[policy] = LandingOCP(base.params, control_period=base.dt, library=library, jit=True, **OCP_KWARGS.get(policy, {}))
         _OCPS[policy].compile()
+    kwargs: dict[str, Any] = dict(EXPERT_KWARGS.get(policy, {}))
+    if policy in GUIDED:  # the nominal drop flown by the shipped DAgger: the model the expert knows
+        if not _GUESS:
+            _GUESS["dagger"] = PolicyGuess(_learned("dagger", env, {}), ENV_ID)
+        kwargs["first_guess"] = _GUESS["dagger"]
     if policy in PLAN_ONCE:
-        return ExpertPolicy.for_env(env, ocp=_OCPS[policy])
-    kwargs = EXPERT_KWARGS.get(policy, {})
+        return ExpertPolicy.for_env(env, ocp=_OCPS[policy], **kwargs)
     expert = ReplanningExpert.for_env(env, ocp=_OCPS[policy], replanner=_REPLANNERS.get(policy), **kwargs)
     _REPLANNERS[policy] = expert.replanner
     return expert

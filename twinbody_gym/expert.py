@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,11 +36,11 @@ import numpy as np
 from twinbody_gym import posture
 from twinbody_gym.cases import REST_TOLERANCE, Drop
 from twinbody_gym.dynamics import NX, TwinBodyDynamics
-from twinbody_gym.goals import target_from_vector
+from twinbody_gym.goals import target_from_observation
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.library import DEFAULT_LIBRARIES, PlanLibrary
 from twinbody_gym.observation import Obs
-from twinbody_gym.ocp import STAGES, DualStart, LandingOCP, Solution, TerminalSet, Weights
+from twinbody_gym.ocp import DEFAULT_STAGES, DualStart, LandingOCP, Solution, TerminalSet, Weights
 from twinbody_gym.params import TwinBodyParams
 from twinbody_gym.posture import Array
 from twinbody_gym.targets import Target
@@ -85,6 +86,12 @@ class ExpertPolicy:
         motor_time_constant: the motors' first-order lag (s; the data sheet's, :meth:`for_env` takes
             the env's). The expert leads its commands so that each control period's mean applied
             torque is the one it wants (:meth:`_lead`); 0: torques applied at once.
+        first_guess: a proposal of each drop's torques, made at its release: called with the
+            release observation, it returns normalised torques ``τ/τmax``, one row per control
+            period from release (rows it leaves out are zero), or ``None``. The first plan's
+            cascade starts from it (its ``warm_start`` and ``warm_relaxed`` stages, where
+            ``stages`` has them): a learned policy's flight of the drop is such a proposal
+            (:mod:`agents.warm_start`).
         ocp: a ready :class:`LandingOCP` (its compiled NLPs are reused across drops); overrides
             ``weights``, ``terminal``, ``library``, ``iteration_budget``, ``time_budget``, ``stages``,
             ``criterion`` and ``jit``.
@@ -105,8 +112,9 @@ class ExpertPolicy:
         time_budget: float | None = None,
         rest_tolerance: float = REST_TOLERANCE,
         motor_time_constant: float = 0.0,
-        stages: tuple[str, ...] = STAGES,
+        stages: tuple[str, ...] = DEFAULT_STAGES,
         criterion: TerminalSet | None = None,
+        first_guess: Callable[[Array], Array | None] | None = None,
     ) -> None:
         for name, value in (("rest_tolerance", rest_tolerance), ("motor_time_constant", motor_time_constant)):
             if not (isinstance(value, (int, float)) and 0 <= value < math.inf):
@@ -129,6 +137,7 @@ class ExpertPolicy:
                 criterion=criterion,
             )
         self.ocp = ocp
+        self.first_guess = first_guess
         # With jit, its rollouts and TVLQR Jacobians are compiled too (re-plans 1.58x faster: bench/replan_speed.py).
         self.model = TwinBodyDynamics(self.params, rk4_substeps=2, jit=ocp.jit)
         self.plans: dict[int, Plan] = {}
@@ -245,7 +254,8 @@ class ExpertPolicy:
             at_rest = bool(np.all(np.abs(self._state_from_obs(obs)[6:11]) <= self.rest_tolerance))
             self.released_at_rest[index] = True if at_rest and t < 1e-9 else None  # mid-fall: unknown
             self._applied[index] = np.zeros(2)  # the motors start from rest (a take-over: a guess)
-            self.plans[index] = self._plan(obs, t, index=index)
+            guess = self._release_guess(obs, t)
+            self.plans[index] = self._plan(obs, t, guess, index=index, guessed=guess is not None)
         else:
             self._revise(index, obs, t)
         plan = self.plans[index]
@@ -256,6 +266,22 @@ class ExpertPolicy:
         dx = self._error(plan.x_ref[max(k, 0)], obs)
         self.deviation[index] = dx
         return self._lead(index, np.clip(plan.u_ref[k] - plan.gains[k] @ dx, -1.0, 1.0))
+
+    def _release_guess(self, obs: Array, t: float) -> list[Array] | None:
+        """``first_guess``'s torques for a drop at its release, averaged onto the first plan's
+        shooting intervals (N·m; steps it leaves out are zero), as that plan's ``warm_start``."""
+        if self.first_guess is None or t >= 1e-9:
+            return None
+        u = self.first_guess(obs)
+        if u is None or len(u) == 0:
+            return None
+        u = np.asarray(u, dtype=float).reshape(-1, 2)
+        dts = self.ocp.horizon(float(obs[Obs.com_height]))
+        steps = np.maximum(1, np.round(dts / self.control_period).astype(int))
+        edges = np.r_[0, np.cumsum(steps)]
+        u = np.vstack([u, np.zeros((max(edges[-1] - len(u), 0), 2))])
+        means = [u[edges[k] : edges[k + 1]].mean(axis=0) for k in range(len(steps))]
+        return [np.clip(np.array(means), -1.0, 1.0) * self.params.tau_max]
 
     def _lead(self, index: int, wanted: Array) -> Array:
         """The command whose lagged torque averages ``wanted`` over the next control period.
@@ -310,12 +336,6 @@ class ExpertPolicy:
         remaining = (vz + math.sqrt(max(vz * vz + 2 * g * (z - reach), 0.0))) / g
         return reach + 0.5 * g * remaining**2
 
-    @staticmethod
-    def _target_from_obs(obs: Array) -> Target:
-        if len(obs) >= Obs.flat_goal_size:
-            return target_from_vector(obs[Obs.goal])
-        return target_from_vector(np.r_[obs[Obs.R_target], obs[Obs.yaw_free], 0.0, 0.0, 0.0])  # hinges free
-
     def _plan(
         self,
         obs: Array,
@@ -324,17 +344,20 @@ class ExpertPolicy:
         ocp: LandingOCP | None = None,
         index: int = 0,
         duals: DualStart | None = None,
+        guessed: bool = False,
     ) -> Plan:
+        """The plan from ``obs`` at ``t`` s after release; ``guessed``: ``warm_start`` is the
+        release guess (:meth:`_release_guess`) of a drop planned as the release at rest it is."""
         ocp = ocp or self.ocp
         x0 = self._state_from_obs(obs)
-        target = self._target_from_obs(obs)
+        target = target_from_observation(obs)
         height = float(obs[Obs.com_height]) if t < 1e-9 else self._equivalent_height(obs)
         theta_L = posture.matrix_to_euler123(obs[Obs.R_L].reshape(3, 3))
         at_rest = Drop(height=height, posture=np.r_[theta_L, x0[4:6]], target=target)  # this release, at rest
         tolerance = self.rest_tolerance if t < 1e-9 else REST_TOLERANCE  # a release: the IMU's bound
-        if warm_start is None and np.all(np.abs(x0[6:11]) <= tolerance):  # at rest: a drop the library can know
+        if (warm_start is None or guessed) and np.all(np.abs(x0[6:11]) <= tolerance):  # at rest: a drop the library can know
             x0[6:11] = 0.0  # what rates within the tolerance are read as
-            solution = ocp.solve(at_rest)
+            solution = ocp.solve(at_rest, warm_start)
         else:  # released with spin: the library's drops at rest near it are starts; in flight, no
             like = at_rest if t < 1e-9 else None
             zero_momentum = self.released_at_rest.get(index)

@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike
 
 from twinbody_gym import posture
 from twinbody_gym.cases import case_target
-from twinbody_gym.observation import Goal
+from twinbody_gym.observation import Goal, Obs
 from twinbody_gym.params import TwinBodyParams, half_sizes, plate_vertices
 from twinbody_gym.posture import Array
 from twinbody_gym.targets import FACE_NORMALS, Target, face_target
@@ -86,6 +86,16 @@ def target_from_vector(goal: ArrayLike) -> Target:
     down = R.T @ np.array([0.0, 0.0, -1.0])  # the body-frame direction the goal puts down
     face = min(FACE_NORMALS, key=lambda f: float(np.linalg.norm(np.asarray(FACE_NORMALS[f]) - down)))
     return face_target(face, theta_R)
+
+
+def target_from_observation(obs: ArrayLike) -> Target:
+    """The target an env's observation carries: ``TwinBody-Goal-v0``'s flat observation (35, its
+    goal with the hinge angles) or ``TwinBody-v0``'s (32, the target's orientation and yaw flag,
+    hinges free)."""
+    obs = np.asarray(obs, dtype=float)
+    if len(obs) >= Obs.flat_goal_size:
+        return target_from_vector(obs[Obs.goal])
+    return target_from_vector(np.r_[obs[Obs.R_target], obs[Obs.yaw_free], 0.0, 0.0, 0.0])
 
 
 def achieved_goal(R_L: ArrayLike, theta_R: ArrayLike, desired: ArrayLike) -> Array:

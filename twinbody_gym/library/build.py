@@ -27,7 +27,7 @@ from twinbody_gym.goals import GOAL_KINDS, goal_kind
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.library.format import LibraryError, PlanRecord, same
 from twinbody_gym.library.plans import DEFAULT_LIBRARIES, DEFAULT_LIBRARY, SOLVED, PlanLibrary, shipped_library
-from twinbody_gym.ocp import STAGES, LandingOCP, TerminalSet
+from twinbody_gym.ocp import DEFAULT_STAGES, LandingOCP, TerminalSet
 from twinbody_gym.parallel import Backend, BackendError, ProcessBackend, add_backend_arguments, backend_from_args
 from twinbody_gym.seeds import LIBRARY_SEED_BASE
 
@@ -84,7 +84,7 @@ class BuildSolver:
         margins = self.margins()
         if margins is None and self.warm_from is None:
             return LandingOCP(base.params, control_period=base.dt, jit=self.jit)
-        stages = ("library",) if self.warm_from is not None else tuple(s for s in STAGES if s != "relaxed")
+        stages = ("library",) if self.warm_from is not None else tuple(s for s in DEFAULT_STAGES if s != "relaxed")
         sets = {"terminal": margins} if single_target(base) is not None else {"criterion": margins}
         return LandingOCP(base.params, control_period=base.dt, stages=stages, jit=self.jit, **sets)
 

@@ -25,7 +25,7 @@ the R-body 1 mm above the L-body's lowest point in the world frame): a landing n
 far more drops can reach it (``docs/paper-reading.md`` section 3).
 """
 
-from twinbody_gym.ocp.cascade import CASCADE, STAGES
+from twinbody_gym.ocp.cascade import CASCADE, DEFAULT_STAGES, STAGES
 from twinbody_gym.ocp.cli import plot_solution
 from twinbody_gym.ocp.problem import (
     CLEARANCE,
@@ -48,6 +48,7 @@ from twinbody_gym.ocp.transcription import JIT_MIN_SOLVES
 __all__ = [
     "CASCADE",
     "CLEARANCE",
+    "DEFAULT_STAGES",
     "JIT_MIN_SOLVES",
     "J_LEVELS",
     "K_LEVELS",

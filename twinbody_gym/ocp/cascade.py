@@ -3,16 +3,20 @@
 The same for every drop, nothing tuned per drop (:data:`CASCADE`, names in :data:`STAGES`):
 
 1. ``warm_start``: the hard problem (the terminal set as constraints) from the given start;
-2. ``library``: the same from each of the library's guesses (neighbouring solved drops; for a
+2. ``warm_relaxed``: where a start was given and the terminal set is the criterion's, the hard
+   problem with the criterion's thinnest margins (:meth:`TerminalSet.relaxed`) from it, then from
+   the soft plan it converges to (a start that nearly lands, such as a learned policy's flight:
+   :mod:`agents.warm_start`; it reaches the drops that otherwise only the late stages plan);
+3. ``library``: the hard problem from each of the library's guesses (neighbouring solved drops; for a
    plan from a state, those of the drop at rest it is given as ``like``);
-3. ``soft``: the soft problem (the terminal residuals as a penalty), which IPOPT converges from
+4. ``soft``: the soft problem (the terminal residuals as a penalty), which IPOPT converges from
    rest, then the hard problem from its solution;
-4. ``continuation``: from the best soft plan so far (or from rest), a 100x stiffer soft problem,
+5. ``continuation``: from the best soft plan so far (or from rest), a 100x stiffer soft problem,
    then the hard problem;
-5. ``loops``: the soft and then the hard problem from hinge loops inside the hinge ranges (for a
+6. ``loops``: the soft and then the hard problem from hinge loops inside the hinge ranges (for a
    target that fixes the hinge angles, only where a soft plan came within ``retry_residual`` of
    the terminal set, or none was made);
-6. ``relaxed`` (face targets): the hard problem with the criterion's thinnest margins
+7. ``relaxed`` (face targets): the hard problem with the criterion's thinnest margins
    (:meth:`TerminalSet.relaxed`) from the best soft plan so far (or from rest).
 
 If none meets the terminal set, the solver returns the soft plan closest to it
@@ -131,6 +135,14 @@ def soft_then_hard(
     return None
 
 
+def hard_relaxed(ocp: LandingOCP, p: DropProblem, stage: str, guess: Guess) -> Solution | None:
+    """The hard problem with the criterion's thinnest margins (:meth:`TerminalSet.relaxed`) from
+    ``guess``, if it meets them (its attempt recorded with ``p``'s)."""
+    relaxed = dataclasses.replace(p, terminal=TerminalSet.relaxed())  # shares the attempts and softs
+    result, _ = ocp.attempt(relaxed, stage, False, guess)
+    return result if result.feasible else None
+
+
 def soft_beyond_retry(ocp: LandingOCP, p: DropProblem) -> bool:
     """Whether the best soft plan so far ends ``retry_residual`` or farther from the terminal set
     (False where none was made): the hard problem cannot be pulled onto the set from there."""
@@ -152,6 +164,28 @@ class WarmStart:
 
     def run(self, ocp: LandingOCP, p: DropProblem) -> Solution | None:
         return hard_from_torques(ocp, p, self.name, p.warm_start)
+
+
+class WarmRelaxed:
+    name = "warm_relaxed"
+
+    def run(self, ocp: LandingOCP, p: DropProblem) -> Solution | None:
+        if p.terminal.kind != "criterion":
+            return None
+        tau_max = ocp.params.tau_max
+        for tau in p.warm_start:
+            if len(tau) != p.n:
+                continue
+            guess = guesses.rollout(ocp.dynamics, p.x0, p.dts, p.at_rest, tau / tau_max)
+            result = hard_relaxed(ocp, p, self.name, guess)
+            if result is not None:
+                return result
+            soft = attempt_soft(ocp, p, self.name, guess)
+            if soft is not None and soft.residual < ocp.retry_residual:
+                result = hard_relaxed(ocp, p, self.name, guesses.from_solution(soft, p.at_rest, tau_max))
+                if result is not None:
+                    return result
+        return None
 
 
 class FromLibrary:
@@ -210,14 +244,15 @@ class Relaxed:
         best = p.best_soft
         if best.residual >= ocp.retry_residual:
             return None
-        relaxed = dataclasses.replace(p, terminal=TerminalSet.relaxed())  # shares the attempts and softs
-        result, _ = ocp.attempt(relaxed, self.name, False, guesses.from_solution(best, p.at_rest, ocp.params.tau_max))
-        return result if result.feasible else None
+        return hard_relaxed(ocp, p, self.name, guesses.from_solution(best, p.at_rest, ocp.params.tau_max))
 
 
 #: The stages in the order they are tried.
-CASCADE: tuple[Stage, ...] = (WarmStart(), FromLibrary(), Soft(), Continuation(), Loops(), Relaxed())
+CASCADE: tuple[Stage, ...] = (WarmStart(), WarmRelaxed(), FromLibrary(), Soft(), Continuation(), Loops(), Relaxed())
 #: Their names: what :attr:`Solution.stage` and ``LandingOCP(stages=...)`` take.
 STAGES = tuple(stage.name for stage in CASCADE)
+#: What a drop is tried with by default: every stage but ``warm_relaxed``, whose relaxed plans
+#: from a given start would replace the re-plans and DAgger labels that start from a previous plan.
+DEFAULT_STAGES = tuple(name for name in STAGES if name != "warm_relaxed")
 #: The stages that only start the hard problem from given torques (no soft plan of their own).
 HARD_ONLY_STAGES = ("warm_start", "library")

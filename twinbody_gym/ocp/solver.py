@@ -16,7 +16,7 @@ import numpy as np
 from twinbody_gym import posture
 from twinbody_gym.cases import REST_TOLERANCE, Drop
 from twinbody_gym.dynamics import NU
-from twinbody_gym.ocp.cascade import CASCADE, HARD_ONLY_STAGES, STAGES, BudgetSpentError, DropProblem
+from twinbody_gym.ocp.cascade import CASCADE, DEFAULT_STAGES, HARD_ONLY_STAGES, STAGES, BudgetSpentError, DropProblem
 from twinbody_gym.ocp.guesses import Guess
 from twinbody_gym.ocp.problem import (
     OPTIMAL_RESIDUAL,
@@ -60,7 +60,8 @@ class LandingOCP:
             Other margins make a goal library's labels for learners (``library build --max-error-deg``).
         library: solved drops to start from (the ``"library"`` stage), e.g. a
             :class:`twinbody_gym.library.PlanLibrary`.
-        stages: the stages of the cascade to run, in order (a subset of :data:`STAGES`).
+        stages: the stages of the cascade to run, in order (a subset of :data:`STAGES`; default
+            :data:`DEFAULT_STAGES`).
         max_iter: IPOPT iteration limit of a soft attempt; hard attempts stop at 100.
         soft_weight: weight of the terminal residuals in the soft problem.
         n_loops: joint-loop initial guesses of the ``"loops"`` stage (0-5).
@@ -86,7 +87,7 @@ class LandingOCP:
         control_period: float = 0.01,
         terminal: TerminalSet | None = None,
         library: TorqueGuesses | None = None,
-        stages: tuple[str, ...] = STAGES,
+        stages: tuple[str, ...] = DEFAULT_STAGES,
         max_iter: int = 300,
         soft_weight: float = 1e4,
         n_loops: int = 5,

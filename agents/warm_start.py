@@ -1,0 +1,89 @@
+"""A learned policy's flight as the expert's first guess: the expert guided by DAgger.
+
+The plan-once expert's plan at a drop's release is fast when a library neighbour's torques
+converge (most drops: 0.3 s median) and slow when they do not: its late landings are found by the
+cascade's late stages after 400-1,700 IPOPT iterations, and its misses run the whole cascade (the
+p95 of 8-10 s; ``docs/results.md``, 0.18.0). A DAgger policy lands most of what the expert lands
+and flies every drop in milliseconds; its flight ends near the terminal set even where it misses,
+so its torques are a start from which the hard problem, or the same with the criterion's thinnest
+margins (the cascade's ``warm_relaxed`` stage), converges in tens of iterations.
+
+:class:`PolicyGuess` flies a policy on a private copy of the nominal env, from the drop its
+release observation describes, and returns the policy's torques:
+:class:`~twinbody_gym.expert.ExpertPolicy`'s ``first_guess``. :func:`guided_expert` is the expert
+so guided, with its stages and time budget (:data:`GUIDED_STAGES`, :data:`GUIDED_TIME_BUDGET`):
+``evaluate.py --policies expert_guided``. On the 200 report drops of ``TwinBody-v0`` it lands 158
+against the plan-once expert's 159 (+3 / -4), its first plan in 1.79 s at the 95th percentile
+against 11.2 s in the same run (``docs/results.md``, 0.24.0).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from twinbody_gym import posture
+from twinbody_gym.goals import target_from_observation
+from twinbody_gym.ids import ENV_ID, GOAL_ENV_ID, SAME_DROPS_AS
+from twinbody_gym.observation import Obs
+from twinbody_gym.posture import Array
+from twinbody_gym.rollout import rollout
+from twinbody_gym.wrappers import make_flat
+
+#: The guided expert's cascade: the guess's hard and relaxed starts first, then the plan-once
+#: expert's own stages in their order.
+GUIDED_STAGES = ("warm_start", "warm_relaxed", "library", "soft", "continuation", "loops", "relaxed")
+#: Wall-clock seconds the guided expert's first plan may spend (IPOPT stopped, the best plan so
+#: far returned: :class:`~twinbody_gym.ocp.LandingOCP`'s ``time_budget``): a first decision takes
+#: up to 0.25 s more (the flight, the plan's rollout and TVLQR gains), and 2 s is the goal.
+GUIDED_TIME_BUDGET = 1.6
+
+
+class PolicyGuess:
+    """``policy``'s flight of a drop, from its release observation, on the nominal ``env_id``.
+
+    The copy is reset to the drop the observation describes (the L-body's orientation and rates,
+    the hinge angles and rates, the release height, the target) and flown to its landing; the
+    result is the actions, normalised torques, one per control period. Only a release can be
+    described so (the centre of mass at rest): called with a later observation it returns ``None``.
+    ``TwinBody-Robust-v0``'s guesses fly nominal ``TwinBody-v0`` (:data:`~twinbody_gym.ids.SAME_DROPS_AS`):
+    the model the expert knows.
+    """
+
+    def __init__(self, policy: Any, env_id: str) -> None:
+        self.policy = policy
+        self.env_id = SAME_DROPS_AS.get(env_id, env_id)
+        self.env = make_flat(self.env_id)
+
+    def drop_options(self, obs: Array) -> dict[str, Any]:
+        """The ``reset(options=...)`` of the drop whose release ``obs`` is."""
+        obs = np.asarray(obs, dtype=float)
+        theta_L = posture.matrix_to_euler123(obs[Obs.R_L].reshape(3, 3))
+        theta_L_dot = posture.body_rates_to_euler_rates(theta_L, obs[Obs.omega_L])
+        target = target_from_observation(obs)
+        return {
+            "posture": np.r_[theta_L, obs[Obs.theta_R]],
+            "velocity": np.r_[theta_L_dot, obs[Obs.theta_R_dot]],
+            "height": float(obs[Obs.com_height]),
+            ("goal" if self.env_id == GOAL_ENV_ID else "target"): target,
+        }
+
+    def __call__(self, obs: Array) -> Array | None:
+        obs = np.asarray(obs, dtype=float)
+        if abs(obs[Obs.com_speed]) > 1e-9:  # not a release: no drop to reset the copy to
+            return None
+        first, _ = self.env.reset(options=self.drop_options(obs))
+        return np.array([np.clip(step.action, -1.0, 1.0) for step in rollout(self.env, self.policy, obs=first)])
+
+
+def guided_expert(env: gym.Env, policy: Any, jit: bool = True, **kwargs: Any) -> Any:
+    """The expert for ``env`` whose first plans start from ``policy``'s flights (:class:`PolicyGuess`),
+    with :data:`GUIDED_STAGES` and :data:`GUIDED_TIME_BUDGET` unless ``kwargs`` say otherwise."""
+    from twinbody_gym.expert import ExpertPolicy
+
+    kwargs.setdefault("stages", GUIDED_STAGES)
+    kwargs.setdefault("time_budget", GUIDED_TIME_BUDGET)
+    env_id = env.spec.id if env.spec is not None else ENV_ID
+    return ExpertPolicy.for_env(env, jit=jit, first_guess=PolicyGuess(policy, env_id), **kwargs)
