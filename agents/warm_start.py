@@ -6,15 +6,15 @@ cascade's late stages after 400-1,700 IPOPT iterations, and its misses run the w
 p95 of 8-10 s; ``docs/results.md``, 0.18.0). A DAgger policy lands most of what the expert lands
 and flies every drop in milliseconds; its flight ends near the terminal set even where it misses,
 so its torques are a start from which the hard problem, or the same with the criterion's thinnest
-margins (the cascade's ``warm_relaxed`` stage), converges in tens of iterations.
+margins from their soft plan (the cascade's ``warm_relaxed`` stage), converges in tens of iterations.
 
 :class:`PolicyGuess` flies a policy on a private copy of the nominal env, from the drop its
 release observation describes, and returns the policy's torques:
 :class:`~twinbody_gym.expert.ExpertPolicy`'s ``first_guess``. :func:`guided_expert` is the expert
 so guided, with its stages and time budget (:data:`GUIDED_STAGES`, :data:`GUIDED_TIME_BUDGET`):
-``evaluate.py --policies expert_guided``. On the 200 report drops of ``TwinBody-v0`` it lands 158
-against the plan-once expert's 159 (+3 / -4), its first plan in 1.79 s at the 95th percentile
-against 11.2 s in the same run (``docs/results.md``, 0.24.0).
+``evaluate.py --policies expert_guided``. On the 200 report drops of ``TwinBody-v0`` it lands 162
+against the plan-once expert's 159 (+4 / -1), its first plan in 1.91 s at the 95th percentile
+against 10.7 s in the same run (``docs/results.md``, 0.24.0).
 """
 
 from __future__ import annotations

@@ -231,11 +231,11 @@ def test_each_stage_of_the_cascade_solves_on_its_own(stage, criterion_solution):
     sol = ocp.solve(drop, warm_start=criterion_solution if stage.startswith("warm") else None)
     assert sol.feasible and sol.stage == stage and sol.meets_criterion
     assert {a[0] for a in sol.attempts} == {stage}
-    if stage in ("warm_start", "library", "warm_relaxed"):  # straight to a hard problem: few iterations
+    if stage in ("warm_start", "library"):  # straight to the hard problem, which needs few iterations
         assert [a[1] for a in sol.attempts] == ["hard"] and sol.iterations < criterion_solution.iterations
-    if stage == "warm_relaxed":  # the criterion's thinnest margins, and nothing to start from without a start
-        assert sol.terminal == TerminalSet.relaxed()
-        assert ocp.solve(drop).stage != stage
+    if stage == "warm_relaxed":  # the soft plan from the start, then the criterion's thinnest margins from it
+        assert [a[1] for a in sol.attempts] == ["soft", "hard"] and sol.terminal == TerminalSet.relaxed()
+        assert ocp.solve(drop).stage != stage  # and without a start, nothing to start from
 
 
 def test_bad_stages_and_terminal_sets_raise():

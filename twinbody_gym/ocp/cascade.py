@@ -4,9 +4,10 @@ The same for every drop, nothing tuned per drop (:data:`CASCADE`, names in :data
 
 1. ``warm_start``: the hard problem (the terminal set as constraints) from the given start;
 2. ``warm_relaxed``: where a start was given and the terminal set is the criterion's, the hard
-   problem with the criterion's thinnest margins (:meth:`TerminalSet.relaxed`) from it, then from
-   the soft plan it converges to (a start that nearly lands, such as a learned policy's flight:
-   :mod:`agents.warm_start`; it reaches the drops that otherwise only the late stages plan);
+   problem with the criterion's thinnest margins (:meth:`TerminalSet.relaxed`) from the soft plan
+   the start converges to, then from the start itself (a start that nearly lands, such as a
+   learned policy's flight: :mod:`agents.warm_start`; it reaches the drops that otherwise only
+   the late stages plan);
 3. ``library``: the hard problem from each of the library's guesses (neighbouring solved drops; for a
    plan from a state, those of the drop at rest it is given as ``like``);
 4. ``soft``: the soft problem (the terminal residuals as a penalty), which IPOPT converges from
@@ -177,14 +178,16 @@ class WarmRelaxed:
             if len(tau) != p.n:
                 continue
             guess = guesses.rollout(ocp.dynamics, p.x0, p.dts, p.at_rest, tau / tau_max)
-            result = hard_relaxed(ocp, p, self.name, guess)
-            if result is not None:
-                return result
+            # The soft plan first: from it the relaxed problem converges more often (15 of 16 late
+            # landings against 13 from the start itself, docs/results.md 0.24.0).
             soft = attempt_soft(ocp, p, self.name, guess)
             if soft is not None and soft.residual < ocp.retry_residual:
                 result = hard_relaxed(ocp, p, self.name, guesses.from_solution(soft, p.at_rest, tau_max))
                 if result is not None:
                     return result
+            result = hard_relaxed(ocp, p, self.name, guess)
+            if result is not None:
+                return result
         return None
 
 
