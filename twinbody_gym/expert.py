@@ -267,6 +267,11 @@ class ExpertPolicy:
         self.deviation[index] = dx
         return self._lead(index, np.clip(plan.u_ref[k] - plan.gains[k] @ dx, -1.0, 1.0))
 
+    def _periods(self, dts: Array) -> Array:
+        """Control periods in each shooting interval of durations ``dts`` (each spans whole ones):
+        a plan's torques repeat that often at the env's rate, a guess's are averaged over them."""
+        return np.maximum(1, np.round(np.asarray(dts) / self.control_period).astype(int))
+
     def _release_guess(self, obs: Array, t: float) -> list[Array] | None:
         """``first_guess``'s torques for a drop at its release, averaged onto the first plan's
         shooting intervals (N·m; steps it leaves out are zero), as that plan's ``warm_start``."""
@@ -276,8 +281,7 @@ class ExpertPolicy:
         if u is None or len(u) == 0:
             return None
         u = np.asarray(u, dtype=float).reshape(-1, 2)
-        dts = self.ocp.horizon(float(obs[Obs.com_height]))
-        steps = np.maximum(1, np.round(dts / self.control_period).astype(int))
+        steps = self._periods(self.ocp.horizon(float(obs[Obs.com_height])))
         edges = np.r_[0, np.cumsum(steps)]
         u = np.vstack([u, np.zeros((max(edges[-1] - len(u), 0), 2))])
         means = [u[edges[k] : edges[k + 1]].mean(axis=0) for k in range(len(steps))]
@@ -363,11 +367,9 @@ class ExpertPolicy:
             zero_momentum = self.released_at_rest.get(index)
             solution = ocp.solve_state(x0, height, target, warm_start, like, zero_momentum, duals)
         solution = dataclasses.replace(solution, t=solution.t + t)  # the plan's clock: time since release
-        # The optimal torques at the env's rate (each shooting interval spans whole control periods).
-        h = self.control_period
-        steps = np.maximum(1, np.round(np.diff(solution.t) / h).astype(int))
-        u_ref = np.repeat(solution.tau / self.params.tau_max, steps, axis=0)
-        x_ref = self.model.simulate(x0, u_ref * self.params.tau_max, h)
+        # The optimal torques at the env's rate.
+        u_ref = np.repeat(solution.tau / self.params.tau_max, self._periods(np.diff(solution.t)), axis=0)
+        x_ref = self.model.simulate(x0, u_ref * self.params.tau_max, self.control_period)
         return Plan(solution, x_ref, u_ref, self._lqr_gains(x_ref, u_ref), target)
 
     def _lqr_gains(self, x_ref: Array, u_ref: Array) -> Array:
