@@ -5,9 +5,9 @@ not the same ones: each network errs its own way between the drops it was traine
 action averages those errors out (0.12.0's ensemble, three seeds on 2,801 training drops, landed
 69% of the validation drops, its members 63-66%, and 0.86 of the expert's landings on the report's
 drops against 0.80-0.84 for its members; ``docs/results.md``). The members keep their own input
-normalisation; their weights are stacked so the ensemble flies as one batched network (one
-:func:`~agents.dagger.features` call, one batched matrix product per layer): three members decided in
-0.54 ms a step in 0.12.0's report, one network in 0.29 ms.
+normalisation; the weights of members of one architecture are stacked so that they fly as one
+batched network (one :func:`~agents.dagger.features` call, one batched matrix product per layer):
+three members decided in 0.54 ms a step in 0.12.0's report, one network in 0.29 ms.
 
     python -m agents.ensemble runs/vh4000/seed0 runs/vh4000/seed1 runs/vh4000/seed2 \\
         --out agents/pretrained/dagger_TwinBody-v0.pt --validate
@@ -34,27 +34,14 @@ from agents.bc import TorchPolicy
 from agents.dagger import BEST_FILE, DAggerPolicy
 
 
-class DAggerEnsemble(TorchPolicy):
-    """``a = mean_k π_k(o)`` over DAgger policies ``π_k`` of one architecture and observation."""
+class _Stack(nn.Module):
+    """Members of one architecture with their weights stacked, for flying only (not saved: the
+    members are): one :func:`~agents.dagger.features` call and one batched matrix product per layer
+    give every member's action, ``(members, n, 2)``."""
 
-    KIND = "dagger_ensemble"
-    LABEL = "DAgger ensemble"
-
-    def __init__(self, members: list[DAggerPolicy], meta: dict[str, Any] | None = None) -> None:
+    def __init__(self, members: list[DAggerPolicy]) -> None:
         super().__init__()
-        if len(members) < 2:
-            raise ValueError(f"an ensemble needs at least two members, got {len(members)}")
-        first = members[0]
-        for m in members[1:]:
-            if m.hidden != first.hidden or m.obs_mean.shape != first.obs_mean.shape:
-                raise ValueError(
-                    f"ensemble members differ: hidden {first.hidden} / {m.hidden}, "
-                    f"features {first.obs_mean.shape[-1]} / {m.obs_mean.shape[-1]}"
-                )
-        self.members = nn.ModuleList(members)
-        self.hidden = list(first.hidden)
-        self.meta = {"env_id": first.meta.get("env_id"), **(meta or {})}
-        # The stacked weights, for flying only (not saved: the members are).
+        self.features = members[0].features
         stack = {
             "mean": th.stack([m.obs_mean for m in members])[:, None],
             "std": th.stack([m.obs_std for m in members])[:, None],
@@ -67,17 +54,51 @@ class DAggerEnsemble(TorchPolicy):
         for k, v in stack.items():
             self.register_buffer(f"stacked_{k}", v.clone(), persistent=False)
 
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        z = (self.features(obs)[None] - self.stacked_mean) / self.stacked_std
+        for j in range(self.layers):
+            z = th.baddbmm(getattr(self, f"stacked_b{j}"), z, getattr(self, f"stacked_w{j}"))
+            if j < self.layers - 1:
+                z = th.relu(z)
+        return th.tanh(z)
+
+
+class DAggerEnsemble(TorchPolicy):
+    """``a = mean_k π_k(o)`` over DAgger policies ``π_k`` of one observation.
+
+    Members of one architecture (the same :func:`~agents.dagger.features` and layer sizes) fly
+    stacked, as one batched network; members whose inputs or layers differ (0.25.0: the goal env's
+    tilt members beside members that also see the R-body's vertex heights) fly as one such stack
+    per architecture, and the mean is over every member."""
+
+    KIND = "dagger_ensemble"
+    LABEL = "DAgger ensemble"
+
+    def __init__(self, members: list[DAggerPolicy], meta: dict[str, Any] | None = None) -> None:
+        super().__init__()
+        if len(members) < 2:
+            raise ValueError(f"an ensemble needs at least two members, got {len(members)}")
+        first = members[0]
+        for m in members[1:]:
+            if m.obs_size != first.obs_size:
+                raise ValueError(
+                    f"ensemble members fly different observations: {first.obs_size} / {m.obs_size} entries "
+                    f"(features {first.obs_mean.shape[-1]} / {m.obs_mean.shape[-1]})"
+                )
+        self.members = nn.ModuleList(members)
+        self.meta = {"env_id": first.meta.get("env_id"), **(meta or {})}
+        groups: dict[tuple[Any, ...], list[DAggerPolicy]] = {}
+        for m in members:
+            groups.setdefault((m.inputs, tuple(m.hidden)), []).append(m)
+        #: One stack of members per architecture, in the order of their first member.
+        self.stacks = nn.ModuleList(_Stack(group) for group in groups.values())
+
     @property
     def obs_size(self) -> int:
         return self.members[0].obs_size
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
-        z = (self.members[0].features(obs)[None] - self.stacked_mean) / self.stacked_std
-        for j in range(self.layers):
-            z = th.baddbmm(getattr(self, f"stacked_b{j}"), z, getattr(self, f"stacked_w{j}"))
-            if j < self.layers - 1:
-                z = th.relu(z)
-        return th.tanh(z).mean(0)
+        return th.cat([stack(obs) for stack in self.stacks]).mean(0)
 
     def payload(self) -> dict[str, Any]:
         return {"members": [{**m.payload(), "meta": m.meta} for m in self.members]}

@@ -87,13 +87,24 @@ def test_the_file_round_trips_and_every_loader_reads_it(tmp_path: Path) -> None:
     assert type(BCPolicy.load(PRETRAINED_BC)) is BCPolicy
 
 
+def test_members_of_other_architectures_fly_in_one_ensemble() -> None:
+    # Tilt members beside members that also see the vertex heights, and other layer sizes: one
+    # stack per architecture, the mean over every member.
+    members = [
+        member(0, size=GOAL_FEATURES + TILT_FEATURES),
+        member(1, size=GOAL_FEATURES + VERTEX_FEATURES + TILT_FEATURES),
+        member(2, size=GOAL_FEATURES + TILT_FEATURES),
+        member(3, hidden=[8, 8], size=GOAL_FEATURES + TILT_FEATURES),
+    ]
+    mixed = DAggerEnsemble(members)
+    assert len(mixed.stacks) == 3 and mixed.obs_size == 35
+    obs = observations(GOAL_ENV_ID, 4)
+    np.testing.assert_allclose(mixed.predict(obs)[0], np.mean([m.predict(obs)[0] for m in members], 0), atol=1e-6)
+
+
 def test_members_that_do_not_fit_together_are_refused() -> None:
-    with pytest.raises(ValueError, match=r"hidden \[16, 16\] / \[8, 8\]"):
-        DAggerEnsemble([member(0), member(1, hidden=[8, 8])])
-    with pytest.raises(ValueError, match="features 29 / 34"):
+    with pytest.raises(ValueError, match=r"different observations: 32 / 35 entries \(features 29 / 34\)"):
         DAggerEnsemble([member(0), member(1, size=GOAL_FEATURES)])
-    with pytest.raises(ValueError, match="features 29 / 37"):
-        DAggerEnsemble([member(0), member(1, size=FEATURES + VERTEX_FEATURES)])
     with pytest.raises(ValueError, match="at least two members, got 1"):
         DAggerEnsemble([member(0)])
 
