@@ -105,9 +105,9 @@ class DAggerError(ValueError):
 
 
 # ---------------------------------------------------------------------- the policy
-#: Length of :func:`features` of ``TwinBody-v0``'s observation (32 entries): 29.
+#: Length of :func:`features` of ``TwinBody-v0``'s observation (of 32 entries): 29.
 FEATURES = 3 + 3 + 9 + 1 + 3 + 3 + 2 + 2 + 3
-#: Length of :func:`features` of ``TwinBody-Goal-v0``'s flat observation (35 entries): 34, the goal's hinges added.
+#: Length of :func:`features` of ``TwinBody-Goal-v0``'s flat observation (of 35 entries): 34, the goal's hinges added.
 GOAL_FEATURES = FEATURES + 1 + 2 + 2
 #: Features added by ``vertex_heights``: one height per R-body vertex (:func:`vertex_heights`).
 VERTEX_FEATURES = len(VERTEX_SIGNS)

@@ -232,9 +232,11 @@ def test_each_stage_of_the_cascade_solves_on_its_own(stage, criterion_solution):
     assert sol.feasible and sol.stage == stage and sol.meets_criterion
     assert {a[0] for a in sol.attempts} == {stage}
     if stage in ("warm_start", "library"):  # straight to the hard problem, no soft plan first
-        # (Not fewer iterations than the cascade from rest: IPOPT restarts its barrier from a primal
-        # start, 77-94 iterations here against the cascade's 92, as CasADi 3.8.1 and 3.8.2 count them.)
         assert [a[1] for a in sol.attempts] == ["hard"]
+    if stage == "warm_start":  # from the solution itself, fewer iterations than the cascade from rest
+        # (77 against 92 with CasADi 3.8.1 and 3.8.2. The library's mirror image is not held to it:
+        # IPOPT restarts its barrier from a primal start, 78 iterations with 3.8.1 and 94 with 3.8.2.)
+        assert sol.iterations < criterion_solution.iterations
     if stage == "warm_relaxed":  # the soft plan from the start, then the criterion's thinnest margins from it
         assert [a[1] for a in sol.attempts] == ["soft", "hard"] and sol.terminal == TerminalSet.relaxed()
         assert ocp.solve(drop).stage != stage  # and without a start, nothing to start from
