@@ -120,7 +120,8 @@ def make_expert(
     when it will plan enough drops to pay for it, and compiled before the clock runs; with
     ``replanning``, the expert that re-plans in flight (:mod:`twinbody_gym.replanning`); with
     ``guided``, the expert whose first plans start from the shipped DAgger's flights
-    (:func:`agents.warm_start.guided_expert`). ``kwargs`` go to the expert (a bench's arms)."""
+    (:func:`agents.warm_start.guided_expert`; with both, the re-planner so guided, its plans 4 mm
+    clear). ``kwargs`` go to the expert (a bench's arms)."""
     from twinbody_gym.expert import ExpertPolicy
     from twinbody_gym.ocp import JIT_MIN_SOLVES, Weights
     from twinbody_gym.replanning import ReplanningExpert
@@ -134,7 +135,7 @@ def make_expert(
         from agents.warm_start import guided_expert
 
         dagger = for_observation(_imitation("dagger")(env, None, drops), POLICIES["dagger"], env)
-        expert = guided_expert(env, dagger, jit=jit, **kwargs)
+        expert = guided_expert(env, dagger, jit=jit, replanning=replanning, **kwargs)
     else:
         expert = (ReplanningExpert if replanning else ExpertPolicy).for_env(env, jit=jit, **kwargs)
     expert.compile()  # the decision times are those of solves, not of the compiler
@@ -190,7 +191,11 @@ POLICIES: dict[str, PolicyEntry] = {
             shipped_by_env={env_id: PRETRAINED_GOAL_DAGGER for env_id in (GOAL_ENV_ID, *CASE_ENV_IDS.values())},
         ),
         PolicyEntry("expert", make_expert, per_env=True),
-        PolicyEntry("expert_replan", lambda env, path, drops=1: make_expert(env, path, drops, True), per_env=True),
+        PolicyEntry(
+            "expert_replan",
+            lambda env, path, drops=1: make_expert(env, path, drops, replanning=True, guided=True),
+            per_env=True,
+        ),
         PolicyEntry(
             "expert_guided", lambda env, path, drops=1: make_expert(env, path, drops, guided=True), per_env=True
         ),

@@ -15,6 +15,13 @@ so guided, with its stages and time budget (:data:`GUIDED_STAGES`, :data:`GUIDED
 ``evaluate.py --policies expert_guided``. On the 200 report drops of ``TwinBody-v0`` it lands 162
 against the plan-once expert's 159 (+4 / -1), its first plan in 1.91 s at the 95th percentile
 against 10.7 s in the same run (``docs/results.md``, 0.24.0).
+
+With ``replanning``, :func:`guided_expert` is the re-planning expert
+(:class:`~twinbody_gym.replanning.ReplanningExpert`, a re-plan every 50 ms within 30 ms) with that
+first plan, and plans that end with the R-body :data:`REPLAN_CLEARANCE` clear of an R-body touch
+rather than 1 mm: ``evaluate.py --policies expert_replan`` (0.26.0). On ``TwinBody-Robust-v0``'s
+30 robustness drops it lands 19, 20 and 14 at half, once and twice its level against the plan-once
+expert's 17, 14 and 12, its re-plans in 40 ms median, 48 ms p95 (``bench/robustness.py``).
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from agents.dagger import LABEL_CLEARANCE
 from twinbody_gym import posture
 from twinbody_gym.goals import target_from_observation
 from twinbody_gym.ids import ENV_ID, GOAL_ENV_ID, SAME_DROPS_AS
@@ -39,6 +47,10 @@ GUIDED_STAGES = ("warm_start", "warm_relaxed", "library", "soft", "continuation"
 #: far returned: :class:`~twinbody_gym.ocp.LandingOCP`'s ``time_budget``): a first decision takes
 #: up to 0.25 s more (the flight, the plan's rollout and TVLQR gains), and 2 s is the goal.
 GUIDED_TIME_BUDGET = 1.6
+#: The guided re-planner's clearance (m) at touchdown, the DAgger labels' margin: its flights, off
+#: the model, cross a 1 mm margin both ways, and with 4 mm the plan-once expert lands 320 of the
+#: robustness table's 450 perturbed flights against 292 (``docs/results.md``, 0.16.0).
+REPLAN_CLEARANCE = LABEL_CLEARANCE
 
 
 class PolicyGuess:
@@ -78,12 +90,20 @@ class PolicyGuess:
         return np.array([np.clip(step.action, -1.0, 1.0) for step in rollout(self.env, self.policy, obs=first)])
 
 
-def guided_expert(env: gym.Env, policy: Any, jit: bool = True, **kwargs: Any) -> Any:
+def guided_expert(env: gym.Env, policy: Any, jit: bool = True, replanning: bool = False, **kwargs: Any) -> Any:
     """The expert for ``env`` whose first plans start from ``policy``'s flights (:class:`PolicyGuess`),
-    with :data:`GUIDED_STAGES` and :data:`GUIDED_TIME_BUDGET` unless ``kwargs`` say otherwise."""
+    with :data:`GUIDED_STAGES` and :data:`GUIDED_TIME_BUDGET` unless ``kwargs`` say otherwise; with
+    ``replanning``, the :class:`~twinbody_gym.replanning.ReplanningExpert` so guided, its first plan
+    and its re-plans for the success criterion :data:`REPLAN_CLEARANCE` clear of an R-body touch."""
     from twinbody_gym.expert import ExpertPolicy
+    from twinbody_gym.ocp import TerminalSet
+    from twinbody_gym.replanning import ReplanningExpert
 
     kwargs.setdefault("stages", GUIDED_STAGES)
+    guess = PolicyGuess(policy, env.spec.id if env.spec is not None else ENV_ID)
+    if replanning:
+        kwargs.setdefault("first_plan_budget", GUIDED_TIME_BUDGET)
+        kwargs.setdefault("criterion", TerminalSet(clearance=REPLAN_CLEARANCE))
+        return ReplanningExpert.for_env(env, jit=jit, first_guess=guess, **kwargs)
     kwargs.setdefault("time_budget", GUIDED_TIME_BUDGET)
-    env_id = env.spec.id if env.spec is not None else ENV_ID
-    return ExpertPolicy.for_env(env, jit=jit, first_guess=PolicyGuess(policy, env_id), **kwargs)
+    return ExpertPolicy.for_env(env, jit=jit, first_guess=guess, **kwargs)

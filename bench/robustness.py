@@ -9,8 +9,11 @@ direction, sensor and model draws at every level, :mod:`twinbody_gym.perturbatio
 (seeds 3,000,000 on) are none that a shipped policy trained on or was selected on.
 
 Policies (``--policies``, from :data:`agents.registry.POLICIES`): ``expert`` (plans once at release,
-tracks with TVLQR), ``expert_replan`` (re-plans every 50 ms within 50 ms, its first plan's NLPs
-within 1.8 s: :mod:`twinbody_gym.replanning`), ``dagger`` and ``sac`` (trained on nominal drops),
+tracks with TVLQR), ``expert_replan_guided_margin`` (``evaluate.py``'s ``expert_replan``: re-plans
+every 50 ms within 30 ms, its first plan from the shipped DAgger's flight within 1.6 s, its plans
+4 mm clear of an R-body touch: :mod:`twinbody_gym.replanning`,
+:func:`agents.warm_start.guided_expert`; ``expert_replan`` here is 0.14.0's, its first plan the
+cascade's within 1.8 s, 1 mm clear), ``dagger`` and ``sac`` (trained on nominal drops),
 ``sac_robust`` (trained on ``TwinBody-Robust-v0``). Both experts know the sensors' and motors'
 specifications (``ExpertPolicy.for_env``), not the episode's draws; their model is nominal.
 
@@ -19,11 +22,13 @@ specifications (``ExpertPolicy.for_env``), not the episode's draws; their model 
 
 Each finished (condition, policy, drop) goes to ``<json>.journal`` at once: an interrupted run
 resumes where it stopped, and a policy added later flies only its own drops. The summary holds the
-success rate of each policy in each condition (Wilson 95% interval), the re-planning expert's
-re-plan times (median, p95) and share accepted, and the first-plan times of both experts.
+success rate of each policy in each condition (Wilson 95% interval), each re-planning expert's
+re-plan times (median, p95; 0.14.0's ``expert_replan`` also its share accepted), and every
+expert's first-plan times.
 
-Last line: ``replan_vs_once_landings: X``, the re-planning expert's landings over the plan-once
-expert's, summed over the perturbed conditions, in the same run.
+Last line: ``replan_vs_once_landings: X``, the re-planning expert's landings (``evaluate.py``'s
+``expert_replan``, :data:`REPLANNER` here) over the plan-once expert's, summed over the perturbed
+conditions, in the same run.
 """
 
 from __future__ import annotations
@@ -57,7 +62,12 @@ from twinbody_gym.seeds import ROBUSTNESS_SEED
 #: Drop i of every condition is reset(seed=SEED + i).
 SEED = ROBUSTNESS_SEED
 LEVELS = (0.5, 1.0, 2.0)
-POLICY_NAMES = ("expert", "expert_replan", "dagger", "sac", "sac_robust")
+#: The re-planning expert of ``evaluate.py --policies expert_replan`` since 0.26.0 (guided, 4 mm clear);
+#: this bench's ``expert_replan`` is 0.14.0's, which it was until then.
+REPLANNER = "expert_replan_guided_margin"
+POLICY_NAMES = ("expert", REPLANNER, "dagger", "sac", "sac_robust")
+#: The policies the figure draws (where flown in every condition): the table has every arm.
+PLOTTED = ("expert", REPLANNER, "expert_margin", "dagger", "sac", "sac_robust")
 #: The experts, built here on solvers shared by every condition. Not in the default list:
 #: ``expert_replan_unbounded``, the re-planning expert without its time budgets (the whole cascade at
 #: release, re-plans ended by IPOPT's iteration limit alone; its records are 0.10.0's, on the 20 ms
@@ -71,7 +81,9 @@ POLICY_NAMES = ("expert", "expert_replan", "dagger", "sac", "sac_robust")
 #: with that margin (its first plan's terminal set, which its re-plans keep); ``expert_guided``,
 #: the plan-once expert whose first plan starts from the shipped DAgger's flight of the nominal
 #: drop within 1.6 s (:mod:`agents.warm_start`), and ``expert_replan_guided``, ``expert_replan``
-#: with that first plan.
+#: with that first plan; ``expert_replan_guided_margin`` and ``expert_replan_margin_budgeted``,
+#: ``expert_replan_guided`` and ``expert_replan`` (their time budgets kept) with the 4 mm margin, and
+#: ``expert_guided_margin``, ``expert_guided`` with it (the first of them without its re-plans).
 EXPERTS = (
     "expert",
     "expert_replan",
@@ -82,17 +94,31 @@ EXPERTS = (
     "expert_replan_margin",
     "expert_guided",
     "expert_replan_guided",
+    "expert_replan_guided_margin",
+    "expert_replan_margin_budgeted",
+    "expert_guided_margin",
 )
 #: The experts that plan once.
-PLAN_ONCE = ("expert", "expert_margin", "expert_guided")
+PLAN_ONCE = ("expert", "expert_margin", "expert_guided", "expert_guided_margin")
 #: The experts whose first plan starts from the shipped DAgger's flight.
-GUIDED = ("expert_guided", "expert_replan_guided")
+GUIDED = ("expert_guided", "expert_replan_guided", "expert_replan_guided_margin", "expert_guided_margin")
+#: The experts whose plans end with the R-body 4 mm clear (the DAgger labels' margin), not 1 mm.
+MARGIN = (
+    "expert_margin",
+    "expert_replan_margin",
+    "expert_replan_guided_margin",
+    "expert_replan_margin_budgeted",
+    "expert_guided_margin",
+)
 #: Each expert's first-plan solver's arguments besides the library and ``jit`` (none: the defaults,
 #: no time budget).
 OCP_KWARGS: dict[str, dict[str, Any]] = {
-    "expert_replan": {"time_budget": FIRST_PLAN_BUDGET},
-    **{name: {"terminal": TerminalSet(clearance=LABEL_CLEARANCE)} for name in ("expert_margin", "expert_replan_margin")},
-    **{name: {"time_budget": GUIDED_TIME_BUDGET, "stages": GUIDED_STAGES} for name in GUIDED},
+    name: {
+        **({"time_budget": FIRST_PLAN_BUDGET} if name in ("expert_replan", "expert_replan_margin_budgeted") else {}),
+        **({"time_budget": GUIDED_TIME_BUDGET, "stages": GUIDED_STAGES} if name in GUIDED else {}),
+        **({"terminal": TerminalSet(clearance=LABEL_CLEARANCE)} if name in MARGIN else {}),
+    }
+    for name in EXPERTS
 }
 #: Each expert's arguments besides the solvers.
 EXPERT_KWARGS: dict[str, dict[str, float]] = {
@@ -117,6 +143,7 @@ _ENVS: dict[str, gym.Env] = {}
 _OCPS: dict[str, LandingOCP] = {}  # per expert kind: the first plan's solver, its NLPs reused across conditions
 _REPLANNERS: dict[str, LandingOCP] = {}  # per re-planning expert: the re-plans' solver
 _LEARNED: dict[str, Any] = {}
+_COMPILED: set[str] = set()  # the experts compiled in this worker
 _GUESS: dict[str, PolicyGuess] = {}  # the guided experts' shared proposal (the shipped DAgger's flight)
 
 
@@ -139,9 +166,13 @@ def _expert(policy: str, env: gym.Env) -> ExpertPolicy:
             _GUESS["dagger"] = PolicyGuess(_learned("dagger", env, {}), ENV_ID)
         kwargs["first_guess"] = _GUESS["dagger"]
     if policy in PLAN_ONCE:
-        return ExpertPolicy.for_env(env, ocp=_OCPS[policy], **kwargs)
-    expert = ReplanningExpert.for_env(env, ocp=_OCPS[policy], replanner=_REPLANNERS.get(policy), **kwargs)
-    _REPLANNERS[policy] = expert.replanner
+        expert = ExpertPolicy.for_env(env, ocp=_OCPS[policy], **kwargs)
+    else:
+        expert = ReplanningExpert.for_env(env, ocp=_OCPS[policy], replanner=_REPLANNERS.get(policy), **kwargs)
+        _REPLANNERS[policy] = expert.replanner
+    if policy not in _COMPILED:  # the re-plans' solver and the expert's own functions, before the clock runs
+        expert.compile()
+        _COMPILED.add(policy)
     return expert
 
 
@@ -208,6 +239,10 @@ def summarize(records: list[dict], names: list[str], policies: list[str]) -> dic
         if len(first):
             out[f"{p}_first_plan_seconds_median"] = float(np.median(first))
             out[f"{p}_first_plan_seconds_p95"] = float(np.percentile(first, 95))
+        seconds = np.array([s for r in records if r["policy"] == p for s in r.get("replan_seconds", [])])
+        if p != "expert_replan" and len(seconds):  # the other re-planners' re-plans, under their own names
+            out[f"{p}_replan_seconds_median"] = float(np.median(seconds))
+            out[f"{p}_replan_seconds_p95"] = float(np.percentile(seconds, 95))
     return out
 
 
@@ -217,7 +252,7 @@ def plot(summary: dict[str, Any], path: Path) -> None:
 
     plt = pyplot()
     table, levels = summary["table"], summary["levels"]
-    policies = summary["policies"]
+    policies = [p for p in summary["policies"] if p in PLOTTED]
     panels = (*GROUPS, "all")
     fig, axes = plt.subplots(1, len(panels), figsize=(3.0 * len(panels), 3.2), sharey=True)
     for ax, group in zip(axes, panels):
@@ -341,13 +376,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.plot is not None:
         plot(summary, args.plot)
     print(markdown(summary))
-    for key in ("replan_seconds_median", "replan_seconds_p95", "replans_accepted"):
+    for key in (f"{REPLANNER}_replan_seconds_median", f"{REPLANNER}_replan_seconds_p95"):
         if key in summary:
             print(f"{key}: {summary[key]:.4g}")
-    if set(EXPERTS) <= set(policies):
+    if {"expert", REPLANNER} <= set(policies):
         perturbed = [c for c in names if c != "nominal"]
         once = sum(summary["table"][c]["expert"]["landed"] for c in perturbed)
-        replan = sum(summary["table"][c]["expert_replan"]["landed"] for c in perturbed)
+        replan = sum(summary["table"][c][REPLANNER]["landed"] for c in perturbed)
         print(f"replan_vs_once_landings: {replan / max(once, 1):.3f}")
     return 0
 

@@ -6,10 +6,11 @@ import pytest
 
 import twinbody_gym  # noqa: F401
 from agents.registry import POLICIES
-from agents.warm_start import GUIDED_STAGES, GUIDED_TIME_BUDGET, PolicyGuess, guided_expert
+from agents.warm_start import GUIDED_STAGES, GUIDED_TIME_BUDGET, REPLAN_CLEARANCE, PolicyGuess, guided_expert
 from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.observation import Obs
 from twinbody_gym.ocp import DEFAULT_STAGES, STAGES
+from twinbody_gym.replanning import ReplanningExpert
 from twinbody_gym.rollout import rollout
 from twinbody_gym.wrappers import make_flat
 
@@ -91,3 +92,45 @@ def test_the_guided_expert_and_its_registry_entry():
     # The default cascade leaves warm_relaxed out: re-plans and labels from a previous plan are unchanged.
     assert "warm_relaxed" in STAGES and "warm_relaxed" not in DEFAULT_STAGES
     assert ExpertPolicy.for_env(env).ocp.stages == DEFAULT_STAGES
+
+
+def test_the_guided_replanner_plans_for_the_wider_margin_and_lands():
+    env = gym.make("TwinBody-v0")
+    obs, _ = env.reset(seed=3)
+    plain = ExpertPolicy.for_env(env)
+    plain.predict(obs, episode_start=np.array([True]))
+    assert plain.plans[0].solution.clearance < REPLAN_CLEARANCE / 2  # the plan-once expert's ends near 1 mm
+    defaults = guided_expert(env, Recorded(np.zeros((1, 2))), jit=False, replanning=True)
+    assert isinstance(defaults, ReplanningExpert) and defaults.ocp.stages == GUIDED_STAGES
+    assert defaults.first_plan_budget == GUIDED_TIME_BUDGET and defaults.replan_period == 0.05
+    assert defaults.ocp.criterion.clearance == defaults.replanner.criterion.clearance == REPLAN_CLEARANCE
+    # Without the time budgets (the test machine's speed would decide the plan), from the 1 mm plan.
+    expert = guided_expert(
+        env, Recorded(plain.plans[0].u_ref), jit=False, replanning=True, first_plan_budget=None, replan_budget=30.0
+    )
+    info = {}
+    for step in rollout(env, expert, obs=obs):
+        info = step.info
+    first = expert.replans[0].t if expert.replans else None
+    assert first == pytest.approx(expert.replan_period)  # re-plans from the first period on
+    sol = expert.plans[0].solution
+    assert sol.status == "optimal" and sol.clearance >= REPLAN_CLEARANCE - 1e-6
+    assert info["is_success"]
+
+
+def test_evaluates_expert_replan_is_the_guided_replanner(monkeypatch):
+    import agents.warm_start
+
+    built = []
+    original = agents.warm_start.guided_expert
+
+    def uncompiled(env, policy, jit=True, **kwargs):  # the same expert, without the minute of compiling
+        built.append(original(env, policy, jit=False, **kwargs))
+        return built[-1]
+
+    monkeypatch.setattr(agents.warm_start, "guided_expert", uncompiled)
+    expert = POLICIES["expert_replan"].load(gym.make("TwinBody-Robust-v0"), None, 1)
+    assert built == [expert] and isinstance(expert, ReplanningExpert) and POLICIES["expert_replan"].per_env
+    assert isinstance(expert.first_guess, PolicyGuess) and expert.first_guess.env_id == "TwinBody-v0"
+    assert expert.first_plan_budget == GUIDED_TIME_BUDGET and expert.replanner.criterion.clearance == REPLAN_CLEARANCE
+    assert expert.motor_time_constant == gym.make("TwinBody-Robust-v0").unwrapped.perturbations.motor_time_constant
