@@ -143,14 +143,22 @@ def fit(
     lr_final: float | None = None,
     progress: bool = True,
     desc: str = "BC epochs",
+    weight_decay: float = 0.0,
 ) -> list[float]:
     """Mean-squared-error regression of ``policy(x)`` on ``y`` with Adam, in minibatches.
 
     The learning rate goes from ``lr`` to ``lr_final`` (default: stays) along a cosine over the
     epochs. With ``validation``, the weights of the epoch with the lowest validation loss are kept
-    and the validation losses returned; without, the last weights and the training losses.
+    and the validation losses returned; without, the last weights and the training losses. With
+    ``weight_decay`` > 0, AdamW's decoupled decay (Loshchilov & Hutter 2019) shrinks the weights
+    towards zero each step by ``lr * weight_decay`` of themselves: a smoother fit between the data.
     """
-    optimiser = th.optim.Adam(policy.parameters(), lr=lr)
+    if not (isinstance(weight_decay, (int, float)) and 0 <= weight_decay < float("inf")):
+        raise ValueError(f"weight_decay must be a finite number >= 0, got {weight_decay!r}")
+    if weight_decay > 0:
+        optimiser: th.optim.Optimizer = th.optim.AdamW(policy.parameters(), lr=lr, weight_decay=weight_decay)
+    else:  # Adam itself: the fits of every run so far, unchanged
+        optimiser = th.optim.Adam(policy.parameters(), lr=lr)
     lr_final = lr if lr_final is None else lr_final
     best, best_state, history = np.inf, None, []
     for epoch in tqdm(range(epochs), desc=desc, disable=not progress, leave=False):

@@ -7,7 +7,8 @@ run's ``rounds.json`` already scores for the run's own model of that round:
 
 - ``--hidden 1024,1024,1024``: a wider network, from fresh weights (the input scaling of the run's
   round 0), ``--epochs`` passes at a cosine learning rate ``--lr`` to ``--lr-final``;
-- ``--continue``: the run's model of that round, fitted ``--epochs`` more passes.
+- ``--continue``: the run's model of that round, fitted ``--epochs`` more passes;
+- ``--weight-decay``: AdamW's decoupled weight decay in the refit (default 0: Adam, as the runs).
 
     python bench/dagger_refit.py --run runs/goal_tilt2593/seed2 --hidden 1024,1024,1024 --epochs 10 \\
         --out runs/refit/wide.pt --json bench/results/goal_dagger_refit_wide.json
@@ -44,6 +45,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--epochs", type=int, default=10, help="passes over the aggregate (default 10)")
     parser.add_argument("--lr", type=float, default=1e-3, help="initial learning rate (default 1e-3)")
     parser.add_argument("--lr-final", type=float, default=1e-4, help="final learning rate (default 1e-4)")
+    parser.add_argument("--weight-decay", type=float, default=0.0, help="AdamW's decoupled weight decay (default 0)")
     parser.add_argument("--seed", type=int, default=0, help="initial weights and minibatch order (default 0)")
     parser.add_argument("--out", type=Path, required=True, help="where the refitted policy goes (.pt)")
     parser.add_argument("--json", type=Path, default=None, help="write the figures here")
@@ -53,6 +55,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(f"--epochs must be at least 1, got {args.epochs}")
     if not (args.lr > 0 and args.lr_final > 0):
         parser.error(f"--lr and --lr-final must be > 0, got {args.lr} and {args.lr_final}")
+    if not 0 <= args.weight_decay < float("inf"):
+        parser.error(f"--weight-decay must be a finite number >= 0, got {args.weight_decay}")
     if args.warm and args.hidden is not None:
         parser.error("--continue keeps the run's network: give --hidden only for a fresh one")
     return args
@@ -81,13 +85,14 @@ def main(argv: list[str] | None = None) -> int:
     started = time.time()
     losses = fit(
         policy, x, y, args.epochs, run.config.batch_size, args.lr, np.random.default_rng(args.seed),
-        lr_final=args.lr_final, progress=not args.no_progress, desc="refit",
+        lr_final=args.lr_final, progress=not args.no_progress, desc="refit", weight_decay=args.weight_decay,
     )  # fmt: skip
     fit_seconds = time.time() - started
     policy.eval()
     refit = {
         "run": str(args.run), "round": i, "hidden": list(hidden), "continue": args.warm,
         "epochs": args.epochs, "lr": args.lr, "lr_final": args.lr_final, "seed": args.seed,
+        "weight_decay": args.weight_decay,
     }  # fmt: skip
     flown = run_policy(make_flat(run.config.env_id), policy, run.validation_seeds(), "refit", not args.no_progress)
     landed = int(sum(r.success for r in flown))

@@ -12,7 +12,7 @@ import pytest
 import torch as th
 
 from agents import dagger, demonstrations
-from agents.bc import PRETRAINED_BC, BCPolicy
+from agents.bc import PRETRAINED_BC, BCPolicy, fit
 from agents.dagger import DAggerConfig, DAggerError, DAggerPolicy, DAggerRun, features
 from agents.ensemble import DAggerEnsemble, load_dagger
 from agents.registry import POLICIES, for_observation
@@ -428,6 +428,21 @@ def test_the_aggregate_is_every_round_so_far_and_its_mirror_images(tiny_run: DAg
         np.testing.assert_allclose(y[: len(saved["label"])].numpy(), saved["label"], atol=1e-7)
 
 
+def test_weight_decay_fits_smaller_weights_and_a_negative_one_is_refused() -> None:
+    rng = np.random.default_rng(0)
+    x = th.as_tensor(rng.normal(size=(256, 4)), dtype=th.float32)
+    y = th.as_tensor(rng.uniform(-0.5, 0.5, (256, 2)), dtype=th.float32)
+    norms = {}
+    for decay in (0.0, 0.5):
+        th.manual_seed(0)
+        policy = BCPolicy(np.zeros(4), np.ones(4), [32], {})
+        fit(policy, x, y, 20, 64, 1e-2, np.random.default_rng(0), progress=False, weight_decay=decay)
+        norms[decay] = float(sum((p.detach() ** 2).sum() for name, p in policy.named_parameters() if "weight" in name))
+    assert norms[0.5] < 0.7 * norms[0.0]
+    with pytest.raises(ValueError, match="weight_decay must be a finite number >= 0, got -1"):
+        fit(policy, x, y, 1, 64, 1e-2, np.random.default_rng(0), progress=False, weight_decay=-1)
+
+
 def test_a_refit_of_a_run_is_a_policy_file_scored_on_the_runs_validation_drops(
     tiny_run: DAggerRun, tmp_path: Path, capsys
 ) -> None:
@@ -451,6 +466,7 @@ def test_a_refit_of_a_run_is_a_policy_file_scored_on_the_runs_validation_drops(
         (["--epochs", "0"], "--epochs must be at least 1, got 0"),
         (["--lr", "-1"], "--lr and --lr-final must be > 0, got -1.0"),
         (["--continue", "--hidden", "8"], "--continue keeps the run's network"),
+        (["--weight-decay", "-0.1"], "--weight-decay must be a finite number >= 0, got -0.1"),
     ):
         with pytest.raises(SystemExit):
             refit.main(["--run", str(tiny_run.dir), "--out", str(out), *bad])
