@@ -49,7 +49,7 @@ GUIDED_STAGES = ("warm_start", "warm_relaxed", "library", "soft", "continuation"
 GUIDED_TIME_BUDGET = 1.6
 #: The guided re-planner's clearance (m) at touchdown, the DAgger labels' margin: its flights, off
 #: the model, cross a 1 mm margin both ways, and with 4 mm the plan-once expert lands 320 of the
-#: robustness table's 450 perturbed flights against 292 (``docs/results.md``, 0.16.0).
+#: robustness table's 450 perturbed flights against 292 (``docs/results.md``, 0.17.0).
 REPLAN_CLEARANCE = LABEL_CLEARANCE
 
 

@@ -118,7 +118,7 @@ def test_the_guided_replanner_plans_for_the_wider_margin_and_lands():
     assert info["is_success"]
 
 
-def test_evaluates_expert_replan_is_the_guided_replanner(monkeypatch):
+def test_evaluate_pys_expert_replan_is_the_guided_replanner(monkeypatch):
     import agents.warm_start
 
     built = []
