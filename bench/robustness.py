@@ -100,6 +100,8 @@ EXPERTS = (
 )
 #: The experts that plan once.
 PLAN_ONCE = ("expert", "expert_margin", "expert_guided", "expert_guided_margin")
+#: The experts whose first plan is the cascade's within the re-planner's budget (``FIRST_PLAN_BUDGET``).
+BUDGETED = ("expert_replan", "expert_replan_margin_budgeted")
 #: The experts whose first plan starts from the shipped DAgger's flight.
 GUIDED = ("expert_guided", "expert_replan_guided", "expert_replan_guided_margin", "expert_guided_margin")
 #: The experts whose plans end with the R-body 4 mm clear (the DAgger labels' margin), not 1 mm.
@@ -114,7 +116,7 @@ MARGIN = (
 #: no time budget).
 OCP_KWARGS: dict[str, dict[str, Any]] = {
     name: {
-        **({"time_budget": FIRST_PLAN_BUDGET} if name in ("expert_replan", "expert_replan_margin_budgeted") else {}),
+        **({"time_budget": FIRST_PLAN_BUDGET} if name in BUDGETED else {}),
         **({"time_budget": GUIDED_TIME_BUDGET, "stages": GUIDED_STAGES} if name in GUIDED else {}),
         **({"terminal": TerminalSet(clearance=LABEL_CLEARANCE)} if name in MARGIN else {}),
     }
@@ -240,7 +242,7 @@ def summarize(records: list[dict], names: list[str], policies: list[str]) -> dic
             out[f"{p}_first_plan_seconds_median"] = float(np.median(first))
             out[f"{p}_first_plan_seconds_p95"] = float(np.percentile(first, 95))
         seconds = np.array([s for r in records if r["policy"] == p for s in r.get("replan_seconds", [])])
-        if p != "expert_replan" and len(seconds):  # the other re-planners' re-plans, under their own names
+        if len(seconds):
             out[f"{p}_replan_seconds_median"] = float(np.median(seconds))
             out[f"{p}_replan_seconds_p95"] = float(np.percentile(seconds, 95))
     return out
