@@ -5,11 +5,16 @@ the candidate, in the same order: the i-th report of each must hold the same dro
 The two fly the same drops, so the comparison is paired: the drops both land or both miss say
 nothing about which is better, the drops only one lands decide. With ``n`` such drops of which
 ``k`` are the candidate's, the exact two-sided sign test (McNemar's) gives the probability of a
-split at least that uneven if neither were better.
+split at least that uneven if neither were better. The ratio of their landings comes with a paired
+bootstrap 95% interval (the drops resampled, both policies' outcomes kept together; seeded).
+
+The two may be different policies of the same reports (``--a-policy``, ``--b-policy``): a learned
+policy's landings over the expert's, ``evaluate.py``'s "learned landings / expert landings".
 
     python evaluate.py --policies dagger --dagger-model A.pt --seed 3000400 --episodes 500 --no-cases --json a.json
     python evaluate.py --policies dagger --dagger-model B.pt --seed 3000400 --episodes 500 --no-cases --json b.json
     python bench/paired_landings.py --a a.json --b b.json [--policy dagger] [--json out.json]
+    python bench/paired_landings.py --a report.json --a-policy expert --b report.json --b-policy dagger
 
 Last line: ``landed_b_over_a: X`` (the candidate's landings over the baseline's, all reports).
 """
@@ -22,6 +27,12 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
+
+#: Bootstrap resamples of the ratio's interval, and their seed (the same interval on every run).
+RESAMPLES = 10_000
+BOOTSTRAP_SEED = 0
+
 
 def sign_test_p(k: int, n: int) -> float:
     """Two-sided exact binomial test of ``k`` of ``n`` at 1/2."""
@@ -29,6 +40,14 @@ def sign_test_p(k: int, n: int) -> float:
         return 1.0
     tail = sum(math.comb(n, i) for i in range(min(k, n - k) + 1)) / 2**n
     return min(1.0, 2 * tail)
+
+
+def ratio_interval(a: np.ndarray, b: np.ndarray, resamples: int = RESAMPLES, seed: int = BOOTSTRAP_SEED) -> list[float]:
+    """Paired bootstrap 95% interval of ``b.sum() / a.sum()`` (booleans per drop, same drops)."""
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, len(a), size=(resamples, len(a)))
+    ratios = b[picks].sum(axis=1) / np.maximum(a[picks].sum(axis=1), 1)
+    return [float(x) for x in np.percentile(ratios, [2.5, 97.5])]
 
 
 def landed(report: dict, policy: str, path: Path) -> dict[int, bool]:
@@ -44,17 +63,20 @@ def models(report: dict) -> dict[str, str | None]:
     return {k: v for k, v in report.items() if k.endswith("model")}
 
 
-def compare(a_paths: list[Path], b_paths: list[Path], policy: str) -> dict:
+def compare(a_paths: list[Path], b_paths: list[Path], policy: str, b_policy: str | None = None) -> dict:
+    """``policy`` of the ``a_paths`` reports against ``b_policy`` (default ``policy``) of the ``b_paths``."""
+    b_policy = b_policy or policy
     if len(a_paths) != len(b_paths):
         raise ValueError(f"--a names {len(a_paths)} reports, --b {len(b_paths)}: give them in pairs")
-    sets = []
+    sets, outcomes = [], []
     for a_path, b_path in zip(a_paths, b_paths, strict=True):
         a_report, b_report = (json.loads(p.read_text()) for p in (a_path, b_path))
         if a_report["env"] != b_report["env"]:
             raise ValueError(f"{a_path} is of {a_report['env']}, {b_path} of {b_report['env']}")
-        a, b = landed(a_report, policy, a_path), landed(b_report, policy, b_path)
+        a, b = landed(a_report, policy, a_path), landed(b_report, b_policy, b_path)
         if a.keys() != b.keys():
             raise ValueError(f"{a_path} and {b_path} hold other drops (seeds {min(a)}.. / {min(b)}..)")
+        outcomes += [(a[s], b[s]) for s in sorted(a)]
         only_a = sum(a[s] and not b[s] for s in a)
         only_b = sum(b[s] and not a[s] for s in a)
         sets.append({
@@ -65,7 +87,10 @@ def compare(a_paths: list[Path], b_paths: list[Path], policy: str) -> dict:
         })  # fmt: skip
     total = {k: sum(s[k] for s in sets) for k in ("drops", "a_landed", "b_landed", "both", "only_a", "only_b")}
     total["sign_test_p"] = sign_test_p(total["only_b"], total["only_a"] + total["only_b"])
-    return {"policy": policy, "sets": sets, "total": total}
+    a_all, b_all = np.array(outcomes, dtype=bool).T
+    total["b_over_a"] = total["b_landed"] / max(total["a_landed"], 1)
+    total["b_over_a_ci95"] = ratio_interval(a_all, b_all)
+    return {"policy": policy, "b_policy": b_policy, "sets": sets, "total": total}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -73,10 +98,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--a", type=Path, nargs="+", required=True, help="the baseline's reports")
     parser.add_argument("--b", type=Path, nargs="+", required=True, help="the candidate's reports, same drops")
     parser.add_argument("--policy", default="dagger", help="the policy row of the reports to compare")
+    parser.add_argument("--a-policy", default=None, help="the baseline's row, if not --policy")
+    parser.add_argument("--b-policy", default=None, help="the candidate's row, if not --policy")
     parser.add_argument("--json", type=Path, default=None, help="write the comparison here")
     args = parser.parse_args(argv)
     try:
-        result = compare(args.a, args.b, args.policy)
+        result = compare(args.a, args.b, args.a_policy or args.policy, args.b_policy)
     except (OSError, ValueError, KeyError) as err:
         print(f"paired_landings: error: {err}", file=sys.stderr)
         return 2
@@ -89,7 +116,9 @@ def main(argv: list[str] | None = None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=1) + "\n")
     total = result["total"]
-    print(f"landed_b_over_a: {total['b_landed'] / max(total['a_landed'], 1):.4f}")
+    lo, hi = total["b_over_a_ci95"]
+    print(f"b over a: {total['b_over_a']:.3f} (paired bootstrap 95%: {lo:.3f}-{hi:.3f})")
+    print(f"landed_b_over_a: {total['b_over_a']:.4f}")
     return 0
 
 

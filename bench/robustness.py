@@ -20,6 +20,16 @@ specifications (``ExpertPolicy.for_env``), not the episode's draws; their model 
     python bench/robustness.py --drops 40 --json bench/results/robustness.json --plot docs/robustness.png
     python bench/robustness.py --replot bench/results/robustness.json --plot docs/robustness.png
 
+Other drops than the table's: ``--seed`` (the first drop's). ``--conditions`` may also name
+``all-<group>@<level>``, every perturbation at that level but one group's (not in the default
+table): what that group costs among the rest. ``--expert-option KEY=VALUE`` (repeatable) flies
+the experts with a re-plan budget (``replan_budget``, s; ``replan_iterations``) or a terminal
+R-body clearance (``clearance``, m) changed; their records are named ``<arm>[KEY=VALUE;...]``,
+so that a journal keeps them apart from the arm as it is:
+
+    python bench/robustness.py --seed 3000060 --drops 30 --policies expert_replan_guided_margin \
+        --conditions all@2,all-sensors@2 --expert-option replan_budget=0.06 --json F
+
 Each finished (condition, policy, drop) goes to ``<json>.journal`` at once: an interrupted run
 resumes where it stopped, and a policy added later flies only its own drops. The summary holds the
 success rate of each policy in each condition (Wilson 95% interval), each re-planning expert's
@@ -130,14 +140,56 @@ EXPERT_KWARGS: dict[str, dict[str, float]] = {
 }
 
 
-def conditions(levels: tuple[float, ...] = LEVELS) -> dict[str, Perturbations]:
-    """The conditions by name: ``nominal``, ``<group>@<level>``, ``all@<level>``."""
+def conditions(levels: tuple[float, ...] = LEVELS, leave_one_out: bool = False) -> dict[str, Perturbations]:
+    """The table's conditions by name: ``nominal``, ``<group>@<level>``, ``all@<level>``; with
+    ``leave_one_out`` also ``all-<group>@<level>``, all together but that group (flown only when
+    ``--conditions`` names them: what each group costs among the rest)."""
     out = {"nominal": Perturbations()}
     for group in (*GROUPS, "all"):
         for level in levels:
             scaled = ROBUST.scaled(level)
             out[f"{group}@{level:g}"] = scaled if group == "all" else scaled.only(group)
+    if leave_one_out:
+        for group in GROUPS:
+            for level in levels:
+                out[f"all-{group}@{level:g}"] = ROBUST.scaled(level).without(group)
     return out
+
+
+#: ``--expert-option`` keys: the re-plans' budgets (:class:`~twinbody_gym.replanning.ReplanningExpert`'s
+#: arguments) and the R-body clearance (m) of an expert's terminal set (its first plan's; its re-plans
+#: keep it).
+REPLAN_OPTIONS = ("replan_budget", "replan_iterations")
+EXPERT_OPTIONS = (*REPLAN_OPTIONS, "clearance")
+
+
+def arm(policy: str) -> tuple[str, dict[str, float]]:
+    """A policy name and its ``--expert-option`` values: ``expert_replan[replan_budget=0.06]`` is
+    ``("expert_replan", {"replan_budget": 0.06})``; the records keep the whole name."""
+    base, _, rest = policy.partition("[")
+    options = {}
+    for item in filter(None, rest.rstrip("]").split(";")):
+        key, _, value = item.partition("=")
+        options[key] = int(value) if key == "replan_iterations" else float(value)
+    return base, options
+
+
+def option_suffix(options: list[str]) -> str:
+    """The policy-name suffix of ``--expert-option KEY=VALUE`` items (``""`` for none); a bad key or
+    value raises ``ValueError`` naming it."""
+    parsed = []
+    for item in options:
+        key, sep, value = item.partition("=")
+        if key not in EXPERT_OPTIONS or not sep:
+            raise ValueError(f"--expert-option must be KEY=VALUE with KEY one of {', '.join(EXPERT_OPTIONS)}, got {item!r}")
+        try:
+            number = int(value) if key == "replan_iterations" else float(value)
+        except ValueError:
+            number = math.nan
+        if not (math.isfinite(number) and number > 0):
+            raise ValueError(f"--expert-option {key} must be a number > 0, got {value!r}")
+        parsed.append(f"{key}={number:g}")
+    return f"[{';'.join(parsed)}]" if parsed else ""
 
 
 # ---------------------------------------------------------------------- one worker's state
@@ -156,18 +208,23 @@ def _env(name: str, perturbations: Perturbations) -> gym.Env:
 
 
 def _expert(policy: str, env: gym.Env) -> ExpertPolicy:
-    """The expert for this condition's sensors and motors, on solvers shared by all conditions."""
+    """The expert ``policy`` (an arm of :data:`EXPERTS`, with its ``--expert-option`` values) for
+    this condition's sensors and motors, on solvers shared by all conditions."""
     base = env.unwrapped
+    name, options = arm(policy)
     if policy not in _OCPS:
         library = PlanLibrary.default(base.params, base.dt, base.default_target.face)
-        _OCPS[policy] = LandingOCP(base.params, control_period=base.dt, library=library, jit=True, **OCP_KWARGS.get(policy, {}))
+        ocp_kwargs = dict(OCP_KWARGS.get(name, {}))
+        if "clearance" in options:
+            ocp_kwargs["terminal"] = TerminalSet(clearance=options["clearance"])
+        _OCPS[policy] = LandingOCP(base.params, control_period=base.dt, library=library, jit=True, **ocp_kwargs)
         _OCPS[policy].compile()
-    kwargs: dict[str, Any] = dict(EXPERT_KWARGS.get(policy, {}))
-    if policy in GUIDED:  # the nominal drop flown by the shipped DAgger: the model the expert knows
+    kwargs: dict[str, Any] = {**EXPERT_KWARGS.get(name, {}), **{k: v for k, v in options.items() if k in REPLAN_OPTIONS}}
+    if name in GUIDED:  # the nominal drop flown by the shipped DAgger: the model the expert knows
         if not _GUESS:
             _GUESS["dagger"] = PolicyGuess(_learned("dagger", env, {}), ENV_ID)
         kwargs["first_guess"] = _GUESS["dagger"]
-    if policy in PLAN_ONCE:
+    if name in PLAN_ONCE:
         expert = ExpertPolicy.for_env(env, ocp=_OCPS[policy], **kwargs)
     else:
         expert = ReplanningExpert.for_env(env, ocp=_OCPS[policy], replanner=_REPLANNERS.get(policy), **kwargs)
@@ -187,11 +244,12 @@ def _learned(policy: str, env: gym.Env, paths: dict[str, str | None]) -> Any:
 
 def fly(levels: tuple[float, ...], paths: dict[str, str | None], items: list[tuple[str, str, int]]) -> list[dict]:
     """Each ``(condition, policy, seed)``: one record."""
-    table = conditions(levels)
+    table = conditions(levels, leave_one_out=True)
     out = []
     for condition, policy, seed in items:
         env = _env(condition, table[condition])
-        actor = _expert(policy, env) if policy in EXPERTS else _learned(policy, env, paths)
+        name = arm(policy)[0]
+        actor = _expert(policy, env) if name in EXPERTS else _learned(policy, env, paths)
         start = len(getattr(actor, "replans", []))
         r = run_episode(env, actor, seed, policy)
         record = {
@@ -204,9 +262,9 @@ def fly(levels: tuple[float, ...], paths: dict[str, str | None], items: list[tup
             "contact_body": r.contact_body,
             "first_decision_ms": r.decision_time_first_ms,
         }
-        if policy in EXPERTS:
+        if name in EXPERTS:
             record["plan_status"] = actor.plans[0].solution.status if actor.plans else None
-        if policy.startswith("expert_replan"):
+        if name.startswith("expert_replan"):
             replans = actor.replans[start:]
             record["replan_seconds"] = [round(p.seconds, 5) for p in replans]
             record["replans_accepted"] = sum(p.accepted for p in replans)
@@ -236,7 +294,7 @@ def summarize(records: list[dict], names: list[str], policies: list[str]) -> dic
         out["replan_seconds_p95"] = float(np.percentile(seconds, 95))
         out["replans"] = len(seconds)
         out["replans_accepted"] = float(sum(r["replans_accepted"] for r in replan) / len(seconds))
-    for p in EXPERTS:
+    for p in (p for p in policies if arm(p)[0] in EXPERTS):
         first = np.array([r["first_decision_ms"] for r in records if r["policy"] == p]) / 1e3
         if len(first):
             out[f"{p}_first_plan_seconds_median"] = float(np.median(first))
@@ -296,9 +354,16 @@ def markdown(summary: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--drops", type=int, default=40, help="drops per condition")
+    parser.add_argument("--seed", type=int, default=SEED, help=f"the first drop's seed (default {SEED:,}: the table's)")
     parser.add_argument("--levels", default=",".join(f"{lv:g}" for lv in LEVELS), help="levels, times ROBUST's")
     parser.add_argument("--policies", default=",".join(POLICY_NAMES), help="comma-separated policy names")
-    parser.add_argument("--conditions", default=None, help="fly only these conditions (default: all)")
+    parser.add_argument(
+        "--conditions", default=None, help="fly only these conditions (default: the table's); all-<group>@<level>: all but that group"
+    )
+    parser.add_argument(
+        "--expert-option", action="append", default=[], metavar="KEY=VALUE",
+        help=f"fly the experts with this changed ({', '.join(EXPERT_OPTIONS)}); their records are named <arm>[KEY=VALUE]",
+    )  # fmt: skip
     parser.add_argument("--sac-robust-model", default=None, help="the sac_robust policy's file (default: shipped)")
     parser.add_argument("--json", type=Path, default=None, help="the summary; <json>.journal holds each drop")
     parser.add_argument("--plot", type=Path, default=None, help="a PNG of success against level")
@@ -314,6 +379,17 @@ def main(argv: list[str] | None = None) -> int:
     policies = [p for p in args.policies.split(",") if p]
     unknown = [p for p in policies if p not in POLICIES and p not in EXPERTS]
     try:
+        suffix = option_suffix(args.expert_option)
+    except ValueError as err:
+        print(f"error: {err}")
+        return 2
+    replanning = any(k.startswith("replan_") for k in arm(f"x{suffix}")[1])
+    once = [p for p in policies if p in PLAN_ONCE]
+    if replanning and once:
+        print(f"error: --expert-option {', '.join(args.expert_option)} is for re-planning experts, not {', '.join(once)}")
+        return 2
+    policies = [f"{p}{suffix}" if p in EXPERTS else p for p in policies]
+    try:
         levels = tuple(float(v) for v in args.levels.split(",") if v)
     except ValueError:
         levels = ()
@@ -324,14 +400,15 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     names = list(conditions(levels))
+    known = list(conditions(levels, leave_one_out=True))
     flown = names if args.conditions is None else [c for c in args.conditions.split(",") if c]
-    if set(flown) - set(names) or not flown:
-        print(f"error: --conditions from {', '.join(names)}, got {args.conditions!r}")
+    if set(flown) - set(known) or not flown:
+        print(f"error: --conditions from {', '.join(known)}, got {args.conditions!r}")
         return 2
     paths = {"sac_robust": args.sac_robust_model}
     probe = gym.make(ENV_ID)
     for p in policies:  # a missing or unreadable file fails now, not in a worker an hour in
-        if p not in EXPERTS:
+        if arm(p)[0] not in EXPERTS:
             try:
                 POLICIES[p].load(probe, None if paths.get(p) is None else Path(paths[p]), 1)
             except PolicyLoadError as err:
@@ -342,7 +419,7 @@ def main(argv: list[str] | None = None) -> int:
     # One record per (condition, policy, drop): runs of several policies may share a journal.
     done = list({(r["condition"], r["policy"], r["seed"]): r for r in done}.values())
     have = {(r["condition"], r["policy"], r["seed"]) for r in done}
-    seeds = range(SEED, SEED + args.drops)
+    seeds = range(args.seed, args.seed + args.drops)
     # By policy, then seed: a worker's chunk keeps one policy (and its solvers) warm.
     todo = [(c, p, s) for p in policies for s in seeds for c in flown if (c, p, s) not in have]
     try:
@@ -367,9 +444,13 @@ def main(argv: list[str] | None = None) -> int:
     order = [*POLICY_NAMES, *EXPERTS]
     present = set(policies) | {r["policy"] for r in done}
     policies = sorted(present, key=lambda p: (order.index(p) if p in order else len(order), p))
+    # The table's conditions, then any leave-one-out ones flown (now or by an earlier run).
+    seen = {r["condition"] for r in done} | set(flown)
+    names = [c for c in known if c in names or c in seen]
     records = [r for r in done if r["condition"] in names and r["policy"] in policies and r["seed"] in seeds]
-    summary = {"drops": args.drops, "seed": SEED, "levels": list(levels), "policies": policies, "conditions": {
-        c: {k: v for k, v in vars(p).items() if v} for c, p in conditions(levels).items()
+    table = conditions(levels, leave_one_out=True)
+    summary = {"drops": args.drops, "seed": args.seed, "levels": list(levels), "policies": policies, "conditions": {
+        c: {k: v for k, v in vars(table[c]).items() if v} for c in names
     }}  # fmt: skip
     summary.update(summarize(records, names, policies))
     summary["records"] = sorted(records, key=lambda r: (r["policy"], r["condition"], r["seed"]))
@@ -382,7 +463,7 @@ def main(argv: list[str] | None = None) -> int:
         if key in summary:
             print(f"{key}: {summary[key]:.4g}")
     if {"expert", REPLANNER} <= set(policies):
-        perturbed = [c for c in names if c != "nominal"]
+        perturbed = [c for c in conditions(levels) if c != "nominal"]
         once = sum(summary["table"][c]["expert"]["landed"] for c in perturbed)
         replan = sum(summary["table"][c][REPLANNER]["landed"] for c in perturbed)
         print(f"replan_vs_once_landings: {replan / max(once, 1):.3f}")

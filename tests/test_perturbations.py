@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import gymnasium as gym
@@ -13,7 +14,7 @@ from twinbody_gym import posture
 from twinbody_gym.ids import ENV_ID, GOAL_ENV_ID, ROBUST_ENV_ID
 from twinbody_gym.library import DEFAULT_LIBRARY, LibraryError, PlanLibrary
 from twinbody_gym.observation import Goal, Obs
-from twinbody_gym.perturbations import ROBUST, Perturbations, lagged_energy
+from twinbody_gym.perturbations import GROUPS, ROBUST, Perturbations, lagged_energy
 
 
 def _true_state(env: gym.Env) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -207,3 +208,15 @@ def test_a_group_of_perturbations_alone() -> None:
     assert ROBUST.only("motors") == Perturbations(motor_time_constant=ROBUST.motor_time_constant)
     with pytest.raises(ValueError, match="group must be one of release, sensors, motors, model, got 'imu'"):
         ROBUST.only("imu")
+
+
+def test_all_perturbations_but_one_group() -> None:
+    rest = ROBUST.without("sensors")
+    assert rest.imu_orientation_bias == rest.imu_rate_noise == rest.encoder_resolution == 0.0
+    assert rest.release_spin == ROBUST.release_spin and rest.com_offset == ROBUST.com_offset
+    assert ROBUST.without("motors") == dataclasses.replace(ROBUST, motor_time_constant=0.0)
+    # Each group off, then its own values put back, is the whole again.
+    for group, names in GROUPS.items():
+        assert dataclasses.replace(ROBUST.without(group), **{n: getattr(ROBUST, n) for n in names}) == ROBUST
+    with pytest.raises(ValueError, match="group must be one of release, sensors, motors, model, got 'imu'"):
+        ROBUST.without("imu")

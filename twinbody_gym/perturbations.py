@@ -103,6 +103,13 @@ class Perturbations:
             raise ValueError(f"group must be one of {', '.join(GROUPS)}, got {group!r}")
         return Perturbations(**{n: getattr(self, n) for n in GROUPS[group]})
 
+    def without(self, group: str) -> Perturbations:
+        """These perturbations with one of :data:`GROUPS` off, the others kept (what that group
+        costs among the rest)."""
+        if group not in GROUPS:
+            raise ValueError(f"group must be one of {', '.join(GROUPS)}, got {group!r}")
+        return dataclasses.replace(self, **{n: 0.0 for n in GROUPS[group]})
+
     def scaled(self, factor: float) -> Perturbations:
         """Every perturbation times ``factor`` (the spreads capped below 1)."""
         values = {n: getattr(self, n) * factor for n in self.names()}
