@@ -163,6 +163,10 @@ REPLAN_OPTIONS = ("replan_budget", "replan_iterations")
 EXPERT_OPTIONS = (*REPLAN_OPTIONS, "clearance")
 
 
+def _option_value(key: str, text: str) -> float:
+    return int(text) if key == "replan_iterations" else float(text)
+
+
 def arm(policy: str) -> tuple[str, dict[str, float]]:
     """A policy name and its ``--expert-option`` values: ``expert_replan[replan_budget=0.06]`` is
     ``("expert_replan", {"replan_budget": 0.06})``; the records keep the whole name."""
@@ -170,7 +174,7 @@ def arm(policy: str) -> tuple[str, dict[str, float]]:
     options = {}
     for item in filter(None, rest.rstrip("]").split(";")):
         key, _, value = item.partition("=")
-        options[key] = int(value) if key == "replan_iterations" else float(value)
+        options[key] = _option_value(key, value)
     return base, options
 
 
@@ -183,7 +187,7 @@ def option_suffix(options: list[str]) -> str:
         if key not in EXPERT_OPTIONS or not sep:
             raise ValueError(f"--expert-option must be KEY=VALUE with KEY one of {', '.join(EXPERT_OPTIONS)}, got {item!r}")
         try:
-            number = int(value) if key == "replan_iterations" else float(value)
+            number = _option_value(key, value)
         except ValueError:
             number = math.nan
         if not (math.isfinite(number) and number > 0):
@@ -294,7 +298,7 @@ def summarize(records: list[dict], names: list[str], policies: list[str]) -> dic
         out["replan_seconds_p95"] = float(np.percentile(seconds, 95))
         out["replans"] = len(seconds)
         out["replans_accepted"] = float(sum(r["replans_accepted"] for r in replan) / len(seconds))
-    for p in (p for p in policies if arm(p)[0] in EXPERTS):
+    for p in [q for q in policies if arm(q)[0] in EXPERTS]:
         first = np.array([r["first_decision_ms"] for r in records if r["policy"] == p]) / 1e3
         if len(first):
             out[f"{p}_first_plan_seconds_median"] = float(np.median(first))
@@ -383,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"error: {err}")
         return 2
-    replanning = any(k.startswith("replan_") for k in arm(f"x{suffix}")[1])
+    replanning = any(item.partition("=")[0] in REPLAN_OPTIONS for item in args.expert_option)
     once = [p for p in policies if p in PLAN_ONCE]
     if replanning and once:
         print(f"error: --expert-option {', '.join(args.expert_option)} is for re-planning experts, not {', '.join(once)}")
