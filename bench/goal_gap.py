@@ -18,6 +18,7 @@ Last line: ``b_over_a: X``, the candidate's landings over the baseline's on all 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import sys
@@ -31,17 +32,13 @@ from twinbody_gym.ids import GOAL_ENV_ID
 from twinbody_gym.observation import Obs
 from twinbody_gym.wrappers import make_flat
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/: the paired reader of reports
+
+from paired_landings import paired_reports
+
 #: Bin edges of the turn at release (degrees) and of the release height (m).
 TURN_EDGES = (0.0, 20.0, 40.0, 60.0, 90.0, 180.0)
 HEIGHT_EDGES = (0.0, 0.8, 1.1, 1.4, math.inf)
-
-
-def outcomes(report: dict, policy: str, path: Path) -> dict[int, dict]:
-    """Each drop's record of ``policy`` in ``report``, by seed."""
-    drops = {d["seed"]: d for d in report["drops"] if d["policy"] == policy}
-    if not drops:
-        raise ValueError(f"{path} holds no drops of policy {policy!r} (it has {sorted(report['policies'])})")
-    return drops
 
 
 def what_is_asked(seeds: list[int]) -> dict[int, tuple[float, float]]:
@@ -56,26 +53,20 @@ def what_is_asked(seeds: list[int]) -> dict[int, tuple[float, float]]:
     return out
 
 
+def _labels(edges: tuple[float, ...]) -> list[str]:
+    """The bins' names, in order: ``"20-40"``, ..., ``">=1.4"`` for an open last bin."""
+    return [f"{lo:g}-{hi:g}" if math.isfinite(hi) else f">={lo:g}" for lo, hi in itertools.pairwise(edges)]
+
+
 def _bin(value: float, edges: tuple[float, ...]) -> str:
-    i = int(np.searchsorted(edges, value, side="right")) - 1
-    lo, hi = edges[i], edges[i + 1]
-    return f"{lo:g}-{hi:g}" if math.isfinite(hi) else f">={lo:g}"
+    return _labels(edges)[int(np.searchsorted(edges, value, side="right")) - 1]
 
 
 def gap(a_paths: list[Path], b_paths: list[Path], a_policy: str, b_policy: str) -> dict:
     """The table: per kind, per turn bin and per height bin, drops, the baseline's landings and,
     of those, the candidate's."""
-    if len(a_paths) != len(b_paths):
-        raise ValueError(f"--a names {len(a_paths)} reports, --b {len(b_paths)}: give them in pairs")
     a, b = {}, {}
-    for a_path, b_path in zip(a_paths, b_paths, strict=True):
-        a_report, b_report = (json.loads(p.read_text()) for p in (a_path, b_path))
-        for path, report in ((a_path, a_report), (b_path, b_report)):
-            if report["env"] != GOAL_ENV_ID:
-                raise ValueError(f"{path} is a report of {report['env']}, not of {GOAL_ENV_ID}")
-        a_drops, b_drops = outcomes(a_report, a_policy, a_path), outcomes(b_report, b_policy, b_path)
-        if a_drops.keys() != b_drops.keys():
-            raise ValueError(f"{a_path} and {b_path} hold other drops (seeds {min(a_drops)}.. / {min(b_drops)}..)")
+    for *_, a_drops, b_drops in paired_reports(a_paths, b_paths, a_policy, b_policy, env=GOAL_ENV_ID):
         a.update(a_drops)
         b.update(b_drops)
     asked = what_is_asked(sorted(a))
@@ -87,8 +78,9 @@ def gap(a_paths: list[Path], b_paths: list[Path], a_policy: str, b_policy: str) 
             row["drops"] += 1
             row["a"] += bool(record["success"])
             row["b"] += bool(record["success"] and b[seed]["success"])
-    order = [f"{k} by {axis}" for axis in ("turn", "height") for k in GOAL_KINDS]
-    table = {k: dict(sorted(table[k].items(), key=lambda c: float(c[0].lstrip(">=").split("-")[0]))) for k in order if k in table}
+    rank = {axis: {label: i for i, label in enumerate(_labels(edges))} for axis, edges in (("turn", TURN_EDGES), ("height", HEIGHT_EDGES))}
+    order = [(f"{k} by {axis}", axis) for axis in ("turn", "height") for k in GOAL_KINDS]
+    table = {k: dict(sorted(table[k].items(), key=lambda c: rank[axis][c[0]])) for k, axis in order if k in table}
     total = {"drops": len(a), "a_landed": sum(r["success"] for r in a.values()), "b_landed": sum(r["success"] for r in b.values())}
     return {"a_policy": a_policy, "b_policy": b_policy, "reports": [str(p) for p in a_paths], "table": table, "total": total}
 

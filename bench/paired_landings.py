@@ -50,12 +50,35 @@ def ratio_interval(a: np.ndarray, b: np.ndarray, resamples: int = RESAMPLES, see
     return [float(x) for x in np.percentile(ratios, [2.5, 97.5])]
 
 
-def landed(report: dict, policy: str, path: Path) -> dict[int, bool]:
-    """Each drop's seed and whether ``policy`` landed it, from one report."""
-    drops = {d["seed"]: bool(d["success"]) for d in report["drops"] if d["policy"] == policy}
+def records(report: dict, policy: str, path: Path) -> dict[int, dict]:
+    """Each drop's record of ``policy`` in one report, by seed."""
+    drops = {d["seed"]: d for d in report["drops"] if d["policy"] == policy}
     if not drops:
         raise ValueError(f"{path} holds no drops of policy {policy!r} (it has {sorted(report['policies'])})")
     return drops
+
+
+def paired_reports(
+    a_paths: list[Path], b_paths: list[Path], a_policy: str, b_policy: str, env: str | None = None
+) -> list[tuple[Path, Path, dict, dict, dict[int, dict], dict[int, dict]]]:
+    """Each pair of reports (the i-th of ``a_paths`` and of ``b_paths``): the two paths, the two
+    reports, and the two policies' records by seed. Pairs of other envs or other drops are refused,
+    and with ``env`` reports of any other env."""
+    if len(a_paths) != len(b_paths):
+        raise ValueError(f"--a names {len(a_paths)} reports, --b {len(b_paths)}: give them in pairs")
+    pairs = []
+    for a_path, b_path in zip(a_paths, b_paths, strict=True):
+        a_report, b_report = (json.loads(p.read_text()) for p in (a_path, b_path))
+        for path, report in ((a_path, a_report), (b_path, b_report)):
+            if env is not None and report["env"] != env:
+                raise ValueError(f"{path} is a report of {report['env']}, not of {env}")
+        if a_report["env"] != b_report["env"]:
+            raise ValueError(f"{a_path} is of {a_report['env']}, {b_path} of {b_report['env']}")
+        a, b = records(a_report, a_policy, a_path), records(b_report, b_policy, b_path)
+        if a.keys() != b.keys():
+            raise ValueError(f"{a_path} and {b_path} hold other drops (seeds {min(a)}.. / {min(b)}..)")
+        pairs.append((a_path, b_path, a_report, b_report, a, b))
+    return pairs
 
 
 def models(report: dict) -> dict[str, str | None]:
@@ -66,16 +89,10 @@ def models(report: dict) -> dict[str, str | None]:
 def compare(a_paths: list[Path], b_paths: list[Path], policy: str, b_policy: str | None = None) -> dict:
     """``policy`` of the ``a_paths`` reports against ``b_policy`` (default ``policy``) of the ``b_paths``."""
     b_policy = b_policy or policy
-    if len(a_paths) != len(b_paths):
-        raise ValueError(f"--a names {len(a_paths)} reports, --b {len(b_paths)}: give them in pairs")
     sets, outcomes = [], []
-    for a_path, b_path in zip(a_paths, b_paths, strict=True):
-        a_report, b_report = (json.loads(p.read_text()) for p in (a_path, b_path))
-        if a_report["env"] != b_report["env"]:
-            raise ValueError(f"{a_path} is of {a_report['env']}, {b_path} of {b_report['env']}")
-        a, b = landed(a_report, policy, a_path), landed(b_report, b_policy, b_path)
-        if a.keys() != b.keys():
-            raise ValueError(f"{a_path} and {b_path} hold other drops (seeds {min(a)}.. / {min(b)}..)")
+    for a_path, b_path, a_report, b_report, a_records, b_records in paired_reports(a_paths, b_paths, policy, b_policy):
+        a = {s: bool(r["success"]) for s, r in a_records.items()}
+        b = {s: bool(r["success"]) for s, r in b_records.items()}
         outcomes += [(a[s], b[s]) for s in sorted(a)]
         only_a = sum(a[s] and not b[s] for s in a)
         only_b = sum(b[s] and not a[s] for s in a)
