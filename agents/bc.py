@@ -63,7 +63,10 @@ class TorchPolicy(nn.Module):
         """The policy of a file's payload (``KeyError``, ``RuntimeError`` if it is not one)."""
         raise NotImplementedError
 
-    def save(self, path: Path) -> None:
+    def save(self, path: str | Path) -> None:
+        """Write the policy to ``path`` (its folder made if need be), atomically: an interrupted
+        save leaves the file before it."""
+        path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         payload = {**self.payload(), "meta": {**self.meta, "kind": self.KIND}}
         tmp = path.with_name(path.name + ".tmp")

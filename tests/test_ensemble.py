@@ -80,6 +80,10 @@ def test_the_file_round_trips_and_every_loader_reads_it(tmp_path: Path) -> None:
     single = tmp_path / "one.pt"
     member(0).save(single)
     assert type(load_dagger(single)) is DAggerPolicy
+    # A member taken out of an ensemble saves alone, to a path given as text, in a new folder.
+    alone = str(tmp_path / "members" / "first.pt")
+    load_dagger(path).members[0].save(alone)
+    np.testing.assert_array_equal(load_dagger(alone).predict(obs)[0], member(0).predict(obs)[0])
     with pytest.raises(ValueError, match="holds a dagger_ensemble model, not a dagger one"):
         DAggerPolicy.load(path)
     with pytest.raises(ValueError, match="holds neither a DAgger nor a DAgger ensemble model"):
