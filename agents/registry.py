@@ -114,6 +114,7 @@ def make_expert(
     drops: int = 1,
     replanning: bool = False,
     guided: bool = False,
+    reproducible: bool = False,
     **kwargs: Any,
 ) -> Any:
     """The optimal-control expert for ``env`` (Table III's weights for a Table I case), compiled to C
@@ -121,7 +122,8 @@ def make_expert(
     ``replanning``, the expert that re-plans in flight (:mod:`twinbody_gym.replanning`); with
     ``guided``, the expert whose first plans start from the shipped DAgger's flights
     (:func:`agents.warm_start.guided_expert`; with both, the re-planner so guided, its plans 4 mm
-    clear). ``kwargs`` go to the expert (a bench's arms)."""
+    clear; with ``reproducible`` too, within iteration budgets instead of time budgets, so that its
+    flights do not depend on the machine's speed). ``kwargs`` go to the expert (a bench's arms)."""
     from twinbody_gym.expert import ExpertPolicy
     from twinbody_gym.ocp import JIT_MIN_SOLVES, Weights
     from twinbody_gym.replanning import ReplanningExpert
@@ -135,7 +137,7 @@ def make_expert(
         from agents.warm_start import guided_expert
 
         dagger = for_observation(_imitation("dagger")(env, None, drops), POLICIES["dagger"], env)
-        expert = guided_expert(env, dagger, jit=jit, replanning=replanning, **kwargs)
+        expert = guided_expert(env, dagger, jit=jit, replanning=replanning, reproducible=reproducible, **kwargs)
     else:
         expert = (ReplanningExpert if replanning else ExpertPolicy).for_env(env, jit=jit, **kwargs)
     expert.compile()  # the decision times are those of solves, not of the compiler
@@ -194,6 +196,11 @@ POLICIES: dict[str, PolicyEntry] = {
         PolicyEntry(
             "expert_replan",
             lambda env, path, drops=1: make_expert(env, path, drops, replanning=True, guided=True),
+            per_env=True,
+        ),
+        PolicyEntry(
+            "expert_replan_reproducible",
+            lambda env, path, drops=1: make_expert(env, path, drops, replanning=True, guided=True, reproducible=True),
             per_env=True,
         ),
         PolicyEntry(

@@ -48,6 +48,11 @@ GUIDED_STAGES = ("warm_start", "warm_relaxed", "library", "soft", "continuation"
 #: far returned: :class:`~twinbody_gym.ocp.LandingOCP`'s ``time_budget``): a first decision takes
 #: up to 0.25 s more (the flight, the plan's rollout and TVLQR gains), and 2 s is the goal.
 GUIDED_TIME_BUDGET = 1.6
+#: The guided expert's first plan with ``reproducible``: IPOPT iterations over its cascade, the NLP
+#: that spends the last one stopped there (``LandingOCP``'s ``iteration_budget``, ``stop_at_budget``):
+#: the median at which :data:`GUIDED_TIME_BUDGET` stopped the first plans it stopped on the 2-core
+#: machine of 0.28.0 (168 on 30 drops of ``TwinBody-Robust-v0``, ``bench/replan_budgets.py``).
+GUIDED_ITERATION_BUDGET = 160
 #: The guided re-planner's clearance (m) at touchdown, the DAgger labels' margin: its flights, off
 #: the model, cross a 1 mm margin both ways, and with 4 mm the plan-once expert lands 320 of the
 #: robustness table's 450 perturbed flights against 292 (``docs/results.md``, 0.17.0).
@@ -91,20 +96,33 @@ class PolicyGuess:
         return np.array([np.clip(step.action, -1.0, 1.0) for step in rollout(self.env, self.policy, obs=first)])
 
 
-def guided_expert(env: gym.Env, policy: Any, jit: bool = True, replanning: bool = False, **kwargs: Any) -> Any:
+def guided_expert(
+    env: gym.Env, policy: Any, jit: bool = True, replanning: bool = False, reproducible: bool = False, **kwargs: Any
+) -> Any:
     """The expert for ``env`` whose first plans start from ``policy``'s flights (:class:`PolicyGuess`),
     with :data:`GUIDED_STAGES` and :data:`GUIDED_TIME_BUDGET` unless ``kwargs`` say otherwise; with
     ``replanning``, the :class:`~twinbody_gym.replanning.ReplanningExpert` so guided, its first plan
-    and its re-plans for the success criterion :data:`REPLAN_CLEARANCE` clear of an R-body touch."""
+    and its re-plans for the success criterion :data:`REPLAN_CLEARANCE` clear of an R-body touch.
+
+    With ``reproducible``, iteration budgets stand for the time budgets (:data:`GUIDED_ITERATION_BUDGET`
+    for the first plan, :data:`~twinbody_gym.replanning.REPLAN_ITERATIONS` for each re-plan): the
+    same drop then flies the same in every run, on any machine."""
     from twinbody_gym.expert import ExpertPolicy
     from twinbody_gym.ocp import TerminalSet
-    from twinbody_gym.replanning import ReplanningExpert
+    from twinbody_gym.replanning import REPLAN_ITERATIONS, ReplanningExpert
 
     kwargs.setdefault("stages", GUIDED_STAGES)
     guess = PolicyGuess(policy, env.spec.id if env.spec is not None else ENV_ID)
     if replanning:
-        kwargs.setdefault("first_plan_budget", GUIDED_TIME_BUDGET)
+        if reproducible:
+            kwargs.setdefault("first_plan_iterations", GUIDED_ITERATION_BUDGET)
+            kwargs.setdefault("replan_budget", None)
+            kwargs.setdefault("replan_iterations", REPLAN_ITERATIONS)
+        kwargs.setdefault("first_plan_budget", None if reproducible else GUIDED_TIME_BUDGET)
         kwargs.setdefault("criterion", TerminalSet(clearance=REPLAN_CLEARANCE))
         return ReplanningExpert.for_env(env, jit=jit, first_guess=guess, **kwargs)
-    kwargs.setdefault("time_budget", GUIDED_TIME_BUDGET)
+    if reproducible:
+        kwargs.setdefault("iteration_budget", GUIDED_ITERATION_BUDGET)
+        kwargs.setdefault("stop_at_budget", True)
+    kwargs.setdefault("time_budget", None if reproducible else GUIDED_TIME_BUDGET)
     return ExpertPolicy.for_env(env, jit=jit, first_guess=guess, **kwargs)

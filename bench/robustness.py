@@ -59,14 +59,14 @@ import twinbody_gym  # noqa: F401  (registers the envs)
 from agents.dagger import LABEL_CLEARANCE
 from agents.evaluation import run_episode, wilson_interval
 from agents.registry import POLICIES, PolicyLoadError
-from agents.warm_start import GUIDED_STAGES, GUIDED_TIME_BUDGET, PolicyGuess
+from agents.warm_start import GUIDED_ITERATION_BUDGET, GUIDED_STAGES, GUIDED_TIME_BUDGET, PolicyGuess
 from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.ids import ENV_ID
 from twinbody_gym.library import PlanLibrary
 from twinbody_gym.ocp import SHOOTING_DT, LandingOCP, TerminalSet
 from twinbody_gym.parallel import BackendError, add_backend_arguments, backend_from_args
 from twinbody_gym.perturbations import GROUPS, ROBUST, Perturbations
-from twinbody_gym.replanning import FIRST_PLAN_BUDGET, ReplanningExpert
+from twinbody_gym.replanning import FIRST_PLAN_BUDGET, REPLAN_ITERATIONS, ReplanningExpert
 from twinbody_gym.seeds import ROBUSTNESS_SEED
 
 #: Drop i of every condition is reset(seed=SEED + i).
@@ -93,7 +93,9 @@ PLOTTED = ("expert", REPLANNER, "expert_margin", "dagger", "sac", "sac_robust")
 #: drop within 1.6 s (:mod:`agents.warm_start`), and ``expert_replan_guided``, ``expert_replan``
 #: with that first plan; ``expert_replan_guided_margin`` and ``expert_replan_margin_budgeted``,
 #: ``expert_replan_guided`` and ``expert_replan`` (their time budgets kept) with the 4 mm margin, and
-#: ``expert_guided_margin``, ``expert_guided`` with it (the first of them without its re-plans).
+#: ``expert_guided_margin``, ``expert_guided`` with it (the first of them without its re-plans);
+#: ``expert_replan_reproducible`` (``evaluate.py``'s, 0.28.0), ``expert_replan_guided_margin`` within
+#: iteration budgets instead of its time budgets (``agents.warm_start.guided_expert``'s ``reproducible``).
 EXPERTS = (
     "expert",
     "expert_replan",
@@ -107,13 +109,22 @@ EXPERTS = (
     "expert_replan_guided_margin",
     "expert_replan_margin_budgeted",
     "expert_guided_margin",
+    "expert_replan_reproducible",
 )
 #: The experts that plan once.
 PLAN_ONCE = ("expert", "expert_margin", "expert_guided", "expert_guided_margin")
 #: The experts whose first plan is the cascade's within the re-planner's budget (``FIRST_PLAN_BUDGET``).
 BUDGETED = ("expert_replan", "expert_replan_margin_budgeted")
 #: The experts whose first plan starts from the shipped DAgger's flight.
-GUIDED = ("expert_guided", "expert_replan_guided", "expert_replan_guided_margin", "expert_guided_margin")
+GUIDED = (
+    "expert_guided",
+    "expert_replan_guided",
+    "expert_replan_guided_margin",
+    "expert_guided_margin",
+    "expert_replan_reproducible",
+)
+#: The guided experts whose budgets are IPOPT iterations, not seconds.
+REPRODUCIBLE = ("expert_replan_reproducible",)
 #: The experts whose plans end with the R-body 4 mm clear (the DAgger labels' margin), not 1 mm.
 MARGIN = (
     "expert_margin",
@@ -121,6 +132,7 @@ MARGIN = (
     "expert_replan_guided_margin",
     "expert_replan_margin_budgeted",
     "expert_guided_margin",
+    "expert_replan_reproducible",
 )
 #: Each expert's first-plan solver's arguments besides the library and ``jit`` (none: the defaults,
 #: no time budget).
@@ -129,14 +141,20 @@ OCP_KWARGS: dict[str, dict[str, Any]] = {
         **({"time_budget": FIRST_PLAN_BUDGET} if name in BUDGETED else {}),
         **({"time_budget": GUIDED_TIME_BUDGET, "stages": GUIDED_STAGES} if name in GUIDED else {}),
         **({"terminal": TerminalSet(clearance=LABEL_CLEARANCE)} if name in MARGIN else {}),
+        **(
+            {"time_budget": None, "iteration_budget": GUIDED_ITERATION_BUDGET, "stop_at_budget": True}
+            if name in REPRODUCIBLE
+            else {}
+        ),
     }
     for name in EXPERTS
 }
 #: Each expert's arguments besides the solvers.
-EXPERT_KWARGS: dict[str, dict[str, float]] = {
+EXPERT_KWARGS: dict[str, dict[str, float | None]] = {
     "expert_replan_unbounded": {"replan_budget": 1e3},
     "expert_replan_iterations": {"replan_budget": 1e3, "replan_dt": SHOOTING_DT},
     "expert_replan_margin": {"replan_budget": 1e3, "replan_dt": SHOOTING_DT},
+    "expert_replan_reproducible": {"replan_budget": None, "replan_iterations": REPLAN_ITERATIONS},
 }
 
 

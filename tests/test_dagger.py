@@ -360,13 +360,14 @@ def test_the_goal_dagger_flies_the_table_i_envs_through_the_observation_layout(t
     np.testing.assert_array_equal(v0.predict(goal_obs)[0], v0.policy.predict(goal_obs[: Obs.size])[0])
 
 
-def test_the_shipped_goal_dagger_is_the_two_tilt_spreads_two_refits_and_two_vertex_height_seeds() -> None:
+def test_the_shipped_goal_dagger_is_the_tilt_spreads_two_refits_vertex_height_seeds_and_two_on_3338() -> None:
     """The four seeds with the target's tilt among the inputs: 0.21.0's two on the 1,881 solved
     drops of 0.20.0's goal library, then 0.22.0's two on all 2,593 of 0.21.0's; each member the
     default goal recipe with ``tilt`` at its seed, its run's best round, validated as the spreads'
     JSONs record (the newer spread's ``ensemble_with_earlier`` is these four). Then 0.23.0's two
     refits of the seed-2 run's six rounds (``bench/dagger_refit.py``), as their JSONs record. Then
-    0.25.0's two seeds that also see the R-body's vertex heights, as their spread's JSON records."""
+    0.25.0's two seeds that also see the R-body's vertex heights, as their spread's JSON records.
+    Then 0.28.0's two tilt seeds on all 3,338 solved drops of 0.27.0's goal library."""
     policy = load_dagger(PRETRAINED_GOAL_DAGGER)
     assert isinstance(policy, DAggerEnsemble) and policy.obs_size == Obs.flat_goal_size
     results = Path(__file__).parent.parent / "bench" / "results"
@@ -374,13 +375,14 @@ def test_the_shipped_goal_dagger_is_the_two_tilt_spreads_two_refits_and_two_vert
     newer = json.loads((results / "goal_dagger_seeds_tilt2593.json").read_text())
     refits = [json.loads((results / f"goal_dagger_refit_{arm}.json").read_text()) for arm in ("fresh512", "longer")]
     heights = json.loads((results / "goal_dagger_seeds_tilt_vh.json").read_text())
-    for spread in (older, newer):
+    orient = json.loads((results / "goal_dagger_seeds_tilt_orient.json").read_text())
+    for spread in (older, newer, orient):
         assert spread["env"] == GOAL_ENV_ID and spread["tilt"] and not spread["vertex_heights"]
     combined = newer["ensemble_with_earlier"]
     assert [m["seed"] for m in combined["earlier"]] == [r["seed"] for r in older["runs"]]
     assert combined["members"] == [r["seed"] for r in newer["runs"]]
     runs = [(r, 1881) for r in older["runs"]] + [(r, 2593) for r in newer["runs"]]
-    assert len(policy.members) == len(runs) + len(refits) + len(heights["runs"])
+    assert len(policy.members) == len(runs) + len(refits) + len(heights["runs"]) + len(orient["runs"])
     for member, (run, drops) in zip(policy.members, runs):
         assert member.with_tilt and not member.with_vertex_heights and "refit" not in member.meta
         config = DAggerConfig.from_dict(member.meta["dagger"]["config"])
@@ -397,11 +399,21 @@ def test_the_shipped_goal_dagger_is_the_two_tilt_spreads_two_refits_and_two_vert
         assert member.meta["refit"]["validation_success"] == refit["validation_landed"] / refit["validation_drops"]
     assert heights["env"] == GOAL_ENV_ID and heights["tilt"] and heights["vertex_heights"]
     assert heights["ensemble_with_earlier"]["members"] == [r["seed"] for r in heights["runs"]] == [2, 3]
-    for member, run in zip(policy.members[len(runs) + len(refits) :], heights["runs"], strict=True):
+    first = len(runs) + len(refits)
+    for member, run in zip(policy.members[first : first + 2], heights["runs"], strict=True):
         assert member.with_tilt and member.with_vertex_heights
         config = DAggerConfig.from_dict(member.meta["dagger"]["config"])
         assert config.same_run(DAggerConfig(env_id=GOAL_ENV_ID, seed=run["seed"], tilt=True, vertex_heights=True))
         assert member.meta["drops"] == run["drops"] == 2593
+        assert member.meta["dagger"]["validation_success"] == max(run["validation_success"])
+    earlier = orient["ensemble_with_earlier"]["earlier"]  # the shipped eight, in their order
+    assert [m["validation_success"] for m in earlier] == policy.meta["members_validation_success"][: first + 2]
+    for member, run in zip(policy.members[first + 2 :], orient["runs"], strict=True):
+        assert member.with_tilt and not member.with_vertex_heights
+        config = DAggerConfig.from_dict(member.meta["dagger"]["config"])
+        assert config.library != "default" and config.library.endswith("plans_orient5000.npz")
+        assert config.same_run(DAggerConfig(env_id=GOAL_ENV_ID, seed=run["seed"], tilt=True, library=config.library))
+        assert member.meta["drops"] == run["drops"] == 3338 and run["seed"] in (4, 5)
         assert member.meta["dagger"]["validation_success"] == max(run["validation_success"])
     members_validation = [m.meta.get("refit", m.meta["dagger"])["validation_success"] for m in policy.members]
     assert policy.meta["members_validation_success"] == members_validation

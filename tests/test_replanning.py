@@ -1,6 +1,7 @@
 """The time budget of a solve and the expert that re-plans in flight (twinbody_gym.replanning)."""
 
 import math
+import time
 
 import gymnasium as gym
 import numpy as np
@@ -11,7 +12,7 @@ from twinbody_gym.cases import Drop
 from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.library import DEFAULT_LIBRARY, PlanLibrary
 from twinbody_gym.ocp import LandingOCP
-from twinbody_gym.replanning import MIN_REMAINING_STEPS, ReplanningExpert
+from twinbody_gym.replanning import MIN_REMAINING_STEPS, REPLAN_ITERATIONS, ReplanningExpert
 from twinbody_gym.rollout import episode
 from twinbody_gym.targets import face_target
 
@@ -98,10 +99,54 @@ def test_a_failed_replan_keeps_the_current_plan() -> None:
     assert info["is_success"]
 
 
+def test_an_iteration_budget_with_stop_at_budget_stops_ipopt_inside_its_last_nlp() -> None:
+    """Without it the NLP running when the budget is spent finishes (the test in
+    test_optimal_control.py); with it IPOPT stops at the budget's last iteration exactly."""
+    drop = Drop(height=0.3, posture=np.array([math.pi, 0.0, 0.0, math.pi / 2, 0.0]), target=face_target("back"))
+    sol = LandingOCP(iteration_budget=120, stop_at_budget=True).solve(drop)
+    assert sol.status == "infeasible" and np.all(np.isfinite(sol.tau))
+    assert sol.iterations == 120 and sol.attempts[-1][3] == "User_Requested_Stop"
+    with pytest.raises(ValueError, match="stop_at_budget needs an iteration_budget, got iteration_budget=None"):
+        LandingOCP(stop_at_budget=True)
+
+
+def test_iteration_budgets_make_the_replanning_expert_independent_of_the_clock(monkeypatch) -> None:
+    """The same drop flown twice, the second time on a clock that runs 1,000 times fast (a machine
+    1,000 times slower, as far as any time budget can tell): with iteration budgets for both its
+    first plan and its re-plans the expert takes the very same actions, re-plans included."""
+    env = gym.make("TwinBody-v0", motor_time_constant=0.01)  # a lag the plans do not know: re-plans differ
+    drop = _drop(3)  # no library plan: the first plan runs the cascade
+
+    def fly() -> tuple[np.ndarray, ReplanningExpert]:
+        expert = ReplanningExpert.for_env(
+            env,
+            library=None,
+            first_plan_budget=None,
+            first_plan_iterations=160,
+            replan_budget=None,
+            replan_iterations=REPLAN_ITERATIONS,
+        )
+        steps = episode(env, expert, 3)
+        return np.array([s.action for s in steps]), expert
+
+    actions, expert = fly()
+    assert expert.reproducible and len(expert.replans) >= 3 and drop.at_rest
+    assert all(r.iterations <= REPLAN_ITERATIONS for r in expert.replans)
+    real = time.perf_counter
+    monkeypatch.setattr(time, "perf_counter", lambda: 1000.0 * real())
+    again, slow = fly()
+    assert np.array_equal(actions, again)
+    assert [r.accepted for r in slow.replans] == [r.accepted for r in expert.replans]
+    with pytest.raises(ValueError, match="first_plan_iterations must be a positive integer or None, got 0"):
+        ReplanningExpert(first_plan_iterations=0)
+    with pytest.raises(ValueError, match="give first_plan_iterations or iteration_budget, not both"):
+        ReplanningExpert(first_plan_iterations=10, iteration_budget=10)
+
+
 def test_the_replanning_expert_refuses_bad_settings() -> None:
     for kwargs, message in (
         ({"replan_period": 0.0}, "replan_period must be a finite number of seconds > 0, got 0.0"),
-        ({"replan_budget": -1}, "replan_budget must be a finite number of seconds > 0, got -1"),
+        ({"replan_budget": -1}, "replan_budget must be a finite number of seconds > 0 or None, got -1"),
         ({"replan_iterations": 0}, "replan_iterations must be a positive integer, got 0"),
         ({"replan_dt": math.nan}, "replan_dt must be a finite number of seconds > 0, got nan"),
         ({"first_plan_budget": 0}, "time_budget must be a finite number of seconds > 0 or None, got 0"),

@@ -6,11 +6,18 @@ import pytest
 
 import twinbody_gym  # noqa: F401
 from agents.registry import POLICIES
-from agents.warm_start import GUIDED_STAGES, GUIDED_TIME_BUDGET, REPLAN_CLEARANCE, PolicyGuess, guided_expert
+from agents.warm_start import (
+    GUIDED_ITERATION_BUDGET,
+    GUIDED_STAGES,
+    GUIDED_TIME_BUDGET,
+    REPLAN_CLEARANCE,
+    PolicyGuess,
+    guided_expert,
+)
 from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.observation import Obs
 from twinbody_gym.ocp import DEFAULT_STAGES, STAGES
-from twinbody_gym.replanning import ReplanningExpert
+from twinbody_gym.replanning import REPLAN_ITERATIONS, ReplanningExpert
 from twinbody_gym.rollout import rollout
 from twinbody_gym.wrappers import make_flat
 
@@ -134,3 +141,27 @@ def test_evaluate_pys_expert_replan_is_the_guided_replanner(monkeypatch):
     assert isinstance(expert.first_guess, PolicyGuess) and expert.first_guess.env_id == "TwinBody-v0"
     assert expert.first_plan_budget == GUIDED_TIME_BUDGET and expert.replanner.criterion.clearance == REPLAN_CLEARANCE
     assert expert.motor_time_constant == gym.make("TwinBody-Robust-v0").unwrapped.perturbations.motor_time_constant
+
+
+def test_the_reproducible_guided_experts_budgets_are_iterations(monkeypatch):
+    """``reproducible``: the time budgets are gone, iteration budgets stand in for them (the first
+    plan's stopped inside its last NLP), with or without re-plans; evaluate.py's
+    ``expert_replan_reproducible`` is that re-planner."""
+    env = gym.make("TwinBody-v0")
+    guess = Recorded(np.zeros((1, 2)))
+    replanner = guided_expert(env, guess, jit=False, replanning=True, reproducible=True)
+    assert replanner.reproducible and replanner.first_plan_budget is None and replanner.replan_budget is None
+    assert replanner.ocp.iteration_budget == GUIDED_ITERATION_BUDGET and replanner.ocp.stop_at_budget
+    assert replanner.replanner.max_iter == REPLAN_ITERATIONS
+    assert replanner.ocp.criterion.clearance == REPLAN_CLEARANCE and replanner.ocp.stages == GUIDED_STAGES
+    assert not guided_expert(env, guess, jit=False, replanning=True).reproducible  # the default keeps the clock
+    once = guided_expert(env, guess, jit=False, reproducible=True)
+    assert not isinstance(once, ReplanningExpert) and once.ocp.time_budget is None
+    assert once.ocp.iteration_budget == GUIDED_ITERATION_BUDGET and once.ocp.stop_at_budget
+
+    import agents.warm_start
+
+    original = agents.warm_start.guided_expert
+    monkeypatch.setattr(agents.warm_start, "guided_expert", lambda e, p, jit=True, **kw: original(e, p, jit=False, **kw))
+    expert = POLICIES["expert_replan_reproducible"].load(gym.make("TwinBody-Robust-v0"), None, 1)
+    assert isinstance(expert, ReplanningExpert) and expert.reproducible and isinstance(expert.first_guess, PolicyGuess)

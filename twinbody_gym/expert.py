@@ -74,6 +74,8 @@ class ExpertPolicy:
         env_id: the env whose shipped library ``"default"`` means (default ``TwinBody-v0``'s).
         iteration_budget: IPOPT iterations a plan may spend (see :class:`LandingOCP`); ``None``: the
             whole cascade, as long as it takes.
+        stop_at_budget: with ``iteration_budget``, the NLP that spends its last iteration is stopped
+            there (see :class:`LandingOCP`): the plan no longer depends on the machine's speed.
         jit: compile the NLP's dynamics to C (pays from about 20 drops in a process), and the
             expert's own rollouts and TVLQR Jacobians (:meth:`compile`; the Jacobians add 81 s of
             compiling to the NLP's 214 s on the slower machine that measured 0.16.0).
@@ -93,8 +95,8 @@ class ExpertPolicy:
             ``stages`` has them): a learned policy's flight of the drop is such a proposal
             (:mod:`agents.warm_start`).
         ocp: a ready :class:`LandingOCP` (its compiled NLPs are reused across drops); overrides
-            ``weights``, ``terminal``, ``library``, ``iteration_budget``, ``time_budget``, ``stages``,
-            ``criterion`` and ``jit``.
+            ``weights``, ``terminal``, ``library``, ``iteration_budget``, ``stop_at_budget``,
+            ``time_budget``, ``stages``, ``criterion`` and ``jit``.
     """
 
     def __init__(
@@ -115,6 +117,7 @@ class ExpertPolicy:
         stages: tuple[str, ...] = DEFAULT_STAGES,
         criterion: TerminalSet | None = None,
         first_guess: Callable[[Array], Array | None] | None = None,
+        stop_at_budget: bool = False,
     ) -> None:
         for name, value in (("rest_tolerance", rest_tolerance), ("motor_time_constant", motor_time_constant)):
             if not (isinstance(value, (int, float)) and 0 <= value < math.inf):
@@ -131,6 +134,7 @@ class ExpertPolicy:
                 terminal=terminal,
                 library=self._library(library, target, env_id),
                 iteration_budget=iteration_budget,
+                stop_at_budget=stop_at_budget,
                 jit=jit,
                 time_budget=time_budget,
                 stages=stages,

@@ -14,7 +14,11 @@ that fails never leaves it without an action). Every re-plan is recorded
 (:attr:`~ReplanningExpert.replans`, :meth:`~ReplanningExpert.replan_summary`).
 
 A time budget makes the plans depend on the machine's speed where it cuts a solve short; the
-records say how often it did (``status`` ``"infeasible"`` with IPOPT stopped).
+records say how often it did (``status`` ``"infeasible"`` with IPOPT stopped). With iteration
+budgets instead (``first_plan_budget=None`` with ``first_plan_iterations``, ``replan_budget=None``
+with ``replan_iterations``; :data:`REPLAN_ITERATIONS` is the re-plan budget's counterpart on the
+machine that measured it) every decision is a function of the observations alone: the same drop flies the same on any machine and in any run
+(:attr:`~ReplanningExpert.reproducible`); only the seconds a decision takes still vary.
 """
 
 from __future__ import annotations
@@ -46,6 +50,9 @@ REPLAN_BUDGET = 0.03
 #: IPOPT iterations fit the budget (continued from the multipliers, 11% of all@1's re-plans are
 #: accepted against 2% on 20 ms; the first plan, with seconds to spend, keeps the finer grid).
 REPLAN_DT = 0.04
+#: The IPOPT iterations that stand for ``REPLAN_BUDGET`` (:attr:`ReplanningExpert.reproducible`): the
+#: median at which the 30 ms stopped re-plans on the 2-core machine of 0.28.0 (``bench/replan_budgets.py``).
+REPLAN_ITERATIONS = 6
 #: Re-planning stops this many control periods before the horizon: the hold takes over there, and a
 #: plan of one or two intervals has nothing left to choose.
 MIN_REMAINING_STEPS = 3
@@ -64,6 +71,7 @@ class Replan:
         residual: how far the new plan, flown open loop from the observed state, ends from the
             terminal set (:attr:`~twinbody_gym.ocp.Solution.residual`).
         kept_residual: the same for the rest of the current plan.
+        message: IPOPT's return status (``"User_Requested_Stop"``: stopped by the time budget).
     """
 
     t: float
@@ -73,6 +81,7 @@ class Replan:
     iterations: int
     residual: float
     kept_residual: float
+    message: str = ""
 
 
 class ReplanningExpert(ExpertPolicy):
@@ -84,7 +93,11 @@ class ReplanningExpert(ExpertPolicy):
         replan_period: seconds between re-plans (whole control periods, at least one).
         first_plan_budget: wall-clock seconds the plan at release may spend (the whole cascade,
             starting from the library); ``None``: no limit, as the plan-once expert.
-        replan_budget: wall-clock seconds a re-plan's NLP may spend (IPOPT is stopped then).
+        first_plan_iterations: IPOPT iterations the plan at release may spend over its cascade, the
+            NLP that spends the last one stopped there (:class:`~twinbody_gym.ocp.LandingOCP`'s
+            ``iteration_budget`` with ``stop_at_budget``); ``None``: no such bound.
+        replan_budget: wall-clock seconds a re-plan's NLP may spend (IPOPT is stopped then);
+            ``None``: no limit, the re-plan ends at ``replan_iterations``.
         replan_iterations: IPOPT iterations a re-plan may spend (a bound that does not depend on
             the machine; the time budget usually ends it first).
         replan_dt: the re-plans' shooting interval (s; rounded to whole control periods).
@@ -104,17 +117,28 @@ class ReplanningExpert(ExpertPolicy):
         *,
         replan_period: float = REPLAN_PERIOD,
         first_plan_budget: float | None = FIRST_PLAN_BUDGET,
-        replan_budget: float = REPLAN_BUDGET,
+        replan_budget: float | None = REPLAN_BUDGET,
         replan_iterations: int = 30,
         replan_dt: float = REPLAN_DT,
         replanner: LandingOCP | None = None,
         dual_warm_start: bool = True,
+        first_plan_iterations: int | None = None,
         **kwargs: Any,
     ) -> None:
         if not (isinstance(replan_period, (int, float)) and math.isfinite(replan_period) and replan_period > 0):
             raise ValueError(f"replan_period must be a finite number of seconds > 0, got {replan_period!r}")
-        if not (isinstance(replan_budget, (int, float)) and math.isfinite(replan_budget) and replan_budget > 0):
-            raise ValueError(f"replan_budget must be a finite number of seconds > 0, got {replan_budget!r}")
+        if replan_budget is not None and not (
+            isinstance(replan_budget, (int, float)) and math.isfinite(replan_budget) and replan_budget > 0
+        ):
+            raise ValueError(f"replan_budget must be a finite number of seconds > 0 or None, got {replan_budget!r}")
+        if first_plan_iterations is not None:
+            if not (isinstance(first_plan_iterations, int) and first_plan_iterations > 0):
+                raise ValueError(
+                    f"first_plan_iterations must be a positive integer or None, got {first_plan_iterations!r}"
+                )
+            if "iteration_budget" in kwargs:
+                raise ValueError("give first_plan_iterations or iteration_budget, not both")
+            kwargs.update(iteration_budget=first_plan_iterations, stop_at_budget=True)
         if not (isinstance(replan_iterations, int) and replan_iterations > 0):
             raise ValueError(f"replan_iterations must be a positive integer, got {replan_iterations!r}")
         if not (isinstance(replan_dt, (int, float)) and math.isfinite(replan_dt) and replan_dt > 0):
@@ -150,16 +174,24 @@ class ReplanningExpert(ExpertPolicy):
         """Wall-clock seconds a re-plan's NLP may spend (the re-plans' solver's time budget)."""
         return self.replanner.time_budget
 
+    @property
+    def reproducible(self) -> bool:
+        """Whether no decision depends on the clock: no time budget on the plan at release nor on
+        the re-plans (iteration budgets bound them instead)."""
+        return self.ocp.time_budget is None and self.replanner.time_budget is None
+
     def compile(self) -> float:
         """Compile both solvers' dynamics and the expert's own (with ``jit``) before the clock runs;
         returns the seconds."""
         return super().compile() + self.replanner.compile()
 
     def replan_summary(self) -> dict[str, float]:
-        """Re-plans so far: how many, the share accepted, and their wall time (median, p95, s)."""
+        """Re-plans so far: how many, the share accepted, their wall time (median, p95, s) and
+        IPOPT iterations (median)."""
         seconds = np.array([r.seconds for r in self.replans])
         return {
             "replans": len(self.replans),
+            "iterations_median": float(np.median([r.iterations for r in self.replans])) if self.replans else math.nan,
             "accepted": float(np.mean([r.accepted for r in self.replans])) if self.replans else math.nan,
             "seconds_median": float(np.median(seconds)) if len(seconds) else math.nan,
             "seconds_p95": float(np.percentile(seconds, 95)) if len(seconds) else math.nan,
@@ -195,7 +227,8 @@ class ReplanningExpert(ExpertPolicy):
         if accepted:
             self.plans[index] = candidate
         s = candidate.solution
-        self.replans.append(Replan(t, time.perf_counter() - start, accepted, s.status, s.iterations, residual, kept))
+        seconds = time.perf_counter() - start
+        self.replans.append(Replan(t, seconds, accepted, s.status, s.iterations, residual, kept, s.message))
 
     def _residual(self, plan: Plan, x_end: Array) -> float:
         """:attr:`Solution.residual` of a plan of ``plan``'s kind (terminal set, momentum) ending at ``x_end``."""

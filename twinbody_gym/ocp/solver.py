@@ -77,6 +77,10 @@ class LandingOCP:
         time_budget: wall-clock seconds a drop may spend (``None``: no limit): IPOPT is stopped
             when it runs out (between two iterations) and no further NLP is started; the best plan so
             far is returned, as with ``iteration_budget``. Results then depend on the machine's speed.
+        stop_at_budget: with ``iteration_budget``, IPOPT is also stopped inside the NLP that spends
+            the budget's last iteration (between two iterations, as a time budget stops it), so
+            that no drop spends more: the time budget's counterpart that does not depend on the
+            machine's speed (the same drop, the same plan, on any machine).
     """
 
     def __init__(
@@ -96,6 +100,7 @@ class LandingOCP:
         jit: bool = False,
         time_budget: float | None = None,
         criterion: TerminalSet | None = None,
+        stop_at_budget: bool = False,
     ) -> None:
         self.params = params or TwinBodyParams()
         self.weights = weights or Weights()
@@ -113,6 +118,8 @@ class LandingOCP:
             raise ValueError(f"iteration_budget must be a positive integer or None, got {iteration_budget!r}")
         if time_budget is not None and not (isinstance(time_budget, (int, float)) and 0 < time_budget < math.inf):
             raise ValueError(f"time_budget must be a finite number of seconds > 0 or None, got {time_budget!r}")
+        if stop_at_budget and iteration_budget is None:
+            raise ValueError("stop_at_budget needs an iteration_budget, got iteration_budget=None")
         self.control_period = control_period
         self.dt = dt
         self.terminal = terminal
@@ -128,7 +135,9 @@ class LandingOCP:
         self.iteration_budget = iteration_budget
         self.jit = jit
         self.time_budget = time_budget
-        self.transcription = Transcription(self.params, self.weights, max_iter, jit, stoppable=time_budget is not None)
+        self.stop_at_budget = stop_at_budget
+        stoppable = time_budget is not None or stop_at_budget
+        self.transcription = Transcription(self.params, self.weights, max_iter, jit, stoppable=stoppable)
         self.dynamics = self.transcription.dynamics
 
     def settings(self, target: Target | None) -> dict[str, object]:
@@ -282,6 +291,9 @@ class LandingOCP:
         if budgeted and time.perf_counter() >= p.deadline:
             raise BudgetSpentError
         self.transcription.deadline = p.deadline  # where IPOPT is stopped (a time_budget's NLPs)
+        # ... and after how many more iterations (stop_at_budget's NLPs)
+        left = self.iteration_budget - spent if self.stop_at_budget and budgeted else math.inf
+        self.transcription.start_iterations(left)
         t = p.target
         kind = (p.n, t.yaw_free, soft, p.at_rest, p.zero_momentum, p.terminal, t.fixes_hinges)
         nlp = self.transcription.nlp(*kind)

@@ -101,7 +101,7 @@ def shifted_duals(start: DualStart, dts: Array, nx: int, ng: int) -> Array | Non
 
 class _Deadline(ca.Callback):
     """IPOPT's iteration callback: a non-zero answer stops it (``User_Requested_Stop``) once its
-    transcription's deadline has passed."""
+    transcription's deadline has passed or its iteration limit is reached."""
 
     def __init__(self, transcription: Transcription, nx: int, ng: int, np_: int) -> None:
         ca.Callback.__init__(self)
@@ -119,7 +119,9 @@ class _Deadline(ca.Callback):
         return ca.Sparsity.dense(self.sizes[ca.nlpsol_out(i)], 1)
 
     def eval(self, arg: list) -> list:
-        return [1 if time.perf_counter() >= self.transcription.deadline else 0]
+        t = self.transcription
+        t.iterations += 1  # IPOPT calls it at its start point, then after each iteration
+        return [1 if t.iterations >= t.iteration_limit or time.perf_counter() >= t.deadline else 0]
 
 
 class Transcription:
@@ -131,7 +133,9 @@ class Transcription:
         max_iter: IPOPT iteration limit of a soft problem; a hard one stops at 100.
         jit: compile the dynamics and their derivatives to machine code (see :data:`JIT_MIN_SOLVES`).
         stoppable: IPOPT stops between two iterations once ``time.perf_counter()`` passes
-            :attr:`deadline` (a time budget; a Python callback per iteration, so only where asked).
+            :attr:`deadline` (a time budget) or once it has run :attr:`iteration_limit` iterations
+            (:meth:`start_iterations`; an iteration budget); a Python callback per iteration, so
+            only where asked.
     """
 
     def __init__(
@@ -144,7 +148,15 @@ class Transcription:
         self.stoppable = stoppable
         #: ``time.perf_counter()`` at which a running solve is stopped (with ``stoppable``).
         self.deadline = math.inf
+        #: IPOPT iterations the next solve may run (with ``stoppable``), and those run so far.
+        self.iteration_limit = math.inf
+        self.iterations = -1
         self.dynamics = TwinBodyDynamics(params, rk4_substeps=1)
+
+    def start_iterations(self, limit: float) -> None:
+        """The next solve stops after ``limit`` IPOPT iterations (``math.inf``: its own ``max_iter``)."""
+        self.iteration_limit = limit
+        self.iterations = -1
 
     @lru_cache(maxsize=128)  # noqa: B019  (one NLP per horizon length, problem kind and start, reused)
     def nlp(
