@@ -1,6 +1,7 @@
 """The landing report: every chosen policy on the same drops, side by side.
 
-    python evaluate.py                                   # every policy of agents.registry.POLICIES; 200 drops
+    python evaluate.py                                   # the report: sac, dagger, expert, bc, zero, random; 200 drops
+    python evaluate.py --policies expert,expert_replan   # any of agents.registry.POLICIES
     python evaluate.py --model runs/X/model.zip --policies sac,zero --episodes 50 --json report.json
     python evaluate.py --plots docs/report                # PNG figures too
     python evaluate.py --policies expert --workers 8      # the drops spread over 8 processes (or --backend ray)
@@ -44,6 +45,9 @@ from twinbody_gym.wrappers import make_flat
 
 #: The report's drops: env.reset(seed=SEED + i), i < DEFAULT_EPISODES (seed 0 by default).
 DEFAULT_EPISODES = 200
+#: The report's policies (README's table): the shipped learned ones, the expert and two baselines.
+#: The other experts (``expert_replan``, ``expert_guided``, ...) take minutes more each; ask for them.
+DEFAULT_POLICIES = ("sac", "dagger", "expert", "bc", "zero", "random")
 
 
 class UsageError(Exception):
@@ -60,7 +64,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                 default=None,
                 help=f"{entry.name} policy file (default: the shipped {entry.shipped.name})",
             )
-    parser.add_argument("--policies", default=",".join(POLICIES), help=f"comma-separated, from {', '.join(POLICIES)}")
+    parser.add_argument(
+        "--policies",
+        default=",".join(DEFAULT_POLICIES),
+        help=f"comma-separated, from {', '.join(POLICIES)} (default {','.join(DEFAULT_POLICIES)})",
+    )
     parser.add_argument("--env", default=ENV_ID, help=f"env id of the drops (default {ENV_ID})")
     parser.add_argument(
         "--episodes", type=int, default=DEFAULT_EPISODES, help=f"number of drops (default {DEFAULT_EPISODES})"

@@ -106,7 +106,7 @@ def guided_expert(
 
     With ``reproducible``, iteration budgets stand for the time budgets (:data:`GUIDED_ITERATION_BUDGET`
     for the first plan, :data:`~twinbody_gym.replanning.REPLAN_ITERATIONS` for each re-plan): the
-    same drop then flies the same in every run, on any machine."""
+    same drop then flies the same in every run, however fast the machine."""
     from twinbody_gym.expert import ExpertPolicy
     from twinbody_gym.ocp import TerminalSet
     from twinbody_gym.replanning import REPLAN_ITERATIONS, ReplanningExpert

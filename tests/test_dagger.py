@@ -407,7 +407,9 @@ def test_the_shipped_goal_dagger_is_the_tilt_spreads_two_refits_vertex_height_se
         assert member.meta["drops"] == run["drops"] == 2593
         assert member.meta["dagger"]["validation_success"] == max(run["validation_success"])
     earlier = orient["ensemble_with_earlier"]["earlier"]  # the shipped eight, in their order
-    assert [m["validation_success"] for m in earlier] == policy.meta["members_validation_success"][: first + 2]
+    eight = policy.members[: first + 2]
+    assert [(m["seed"], m["drops"]) for m in earlier] == [(m.meta["dagger"]["config"]["seed"], m.meta["drops"]) for m in eight]
+    assert [m["validation_success"] for m in earlier] == [m.meta["dagger"]["validation_success"] for m in eight]
     for member, run in zip(policy.members[first + 2 :], orient["runs"], strict=True):
         assert member.with_tilt and not member.with_vertex_heights
         config = DAggerConfig.from_dict(member.meta["dagger"]["config"])

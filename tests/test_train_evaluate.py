@@ -195,6 +195,16 @@ def test_evaluate_errors_exit_2(argv: list[str], message: str, capsys) -> None:
     assert message in err and len(err.splitlines()) == 1
 
 
+def test_the_default_report_is_the_readme_table_and_every_policy_can_be_asked_for() -> None:
+    from agents.registry import POLICIES
+
+    default = evaluate.check_args(evaluate.parse_args([]))
+    assert default == ["sac", "dagger", "expert", "bc", "zero", "random"]  # the committed report's rows
+    report = json.loads((Path(__file__).resolve().parents[1] / "docs" / "report" / "report.json").read_text())
+    assert list(report["policies"]) == default
+    assert evaluate.check_args(evaluate.parse_args(["--policies", ",".join(POLICIES)])) == list(POLICIES)
+
+
 def test_unreadable_model_is_one_line_exit_2(tmp_path: Path) -> None:
     bad = tmp_path / "model.zip"
     bad.write_bytes(b"not a zip file")

@@ -17,8 +17,9 @@ A time budget makes the plans depend on the machine's speed where it cuts a solv
 records say how often it did (``status`` ``"infeasible"`` with IPOPT stopped). With iteration
 budgets instead (``first_plan_budget=None`` with ``first_plan_iterations``, ``replan_budget=None``
 with ``replan_iterations``; :data:`REPLAN_ITERATIONS` is the re-plan budget's counterpart on the
-machine that measured it) every decision is a function of the observations alone: the same drop flies the same on any machine and in any run
-(:attr:`~ReplanningExpert.reproducible`); only the seconds a decision takes still vary.
+machine that measured it) every decision is a function of the observations alone: the same
+drop flies the same in any run, whatever the machine's speed (:attr:`~ReplanningExpert.reproducible`);
+only the seconds a decision takes still vary.
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ class Replan:
         residual: how far the new plan, flown open loop from the observed state, ends from the
             terminal set (:attr:`~twinbody_gym.ocp.Solution.residual`).
         kept_residual: the same for the rest of the current plan.
-        message: IPOPT's return status (``"User_Requested_Stop"``: stopped by the time budget).
+        message: IPOPT's return status (``"User_Requested_Stop"``: stopped by its time budget).
     """
 
     t: float

@@ -80,7 +80,7 @@ class LandingOCP:
         stop_at_budget: with ``iteration_budget``, IPOPT is also stopped inside the NLP that spends
             the budget's last iteration (between two iterations, as a time budget stops it), so
             that no drop spends more: the time budget's counterpart that does not depend on the
-            machine's speed (the same drop, the same plan, on any machine).
+            machine's speed (the same drop, the same plan, however fast the machine).
     """
 
     def __init__(
