@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import subprocess
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -406,3 +409,40 @@ def test_table_I_case_1_with_its_desired_hinge_angles_is_solved_into_the_criteri
     )
     exact = LandingOCP(TwinBodyParams(), Weights.for_case(1), terminal=TerminalSet.exact()).solve(drop)
     assert exact.hinge_error_deg < 1e-3 or not exact.feasible  # Ψ = 0 and the hinges: exactly, when it is met
+
+
+def test_compile_leaves_no_derivative_for_a_solve_to_compile(tmp_path) -> None:
+    """With ``jit``, :meth:`Transcription.compile` compiles every derivative of the dynamics an NLP
+    asks for, so no solve compiles in flight: hard and soft NLPs of both models, of one interval (a
+    re-plan near touchdown, whose derivatives CasADi asks with fewer directions; compiled in the
+    fall they took 23-45 s before 0.28.0) and of three, add no compiled file. A fresh process with
+    its own temporary folder, where CasADi writes the C code it compiles."""
+    code = """
+import glob, itertools, numpy as np
+from twinbody_gym.ocp import TerminalSet, Weights
+from twinbody_gym.ocp.transcription import NU, NX, NZ, Transcription
+from twinbody_gym.params import TwinBodyParams
+tr = Transcription(TwinBodyParams(), Weights(), 300, True)
+tr.compile()
+compiled = set(glob.glob("jit_tmp*.c", root_dir=TMP))
+assert compiled, "nothing was compiled"
+for n, yaw_free, soft, at_rest in itertools.product((1, 3), (True, False), (True, False), (True, False)):
+    nlp = tr.nlp(n, yaw_free, soft, at_rest, True, TerminalSet())
+    x0 = np.zeros(NZ if at_rest else NX)
+    x0[0] = 1.0
+    o = nlp.opti
+    o.set_value(nlp.x0, x0); o.set_value(nlp.dts, np.full(n, 0.04)); o.set_value(nlp.tgt, [0.0, 0.0, 1.0, 0.0])
+    o.set_value(nlp.hinge_tgt, [0.0, 0.0]); o.set_value(nlp.rho, 1.0)
+    o.set_initial(nlp.X, np.tile(x0, (n + 1, 1)).T); o.set_initial(nlp.U, np.zeros((NU, n)))
+    try:
+        o.solve_limited()
+    except RuntimeError:
+        pass
+    new = set(glob.glob("jit_tmp*.c", root_dir=TMP)) - compiled
+    assert not new, f"n={n} yaw_free={yaw_free} soft={soft} at_rest={at_rest} compiled {len(new)} more"
+print("ok", len(compiled))
+"""
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    run = subprocess.run([sys.executable, "-c", f"TMP = {str(tmp_path)!r}\n{code}"], env=env, capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.split()[0] == "ok"

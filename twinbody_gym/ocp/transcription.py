@@ -13,6 +13,7 @@ and kind and reused for every drop (:meth:`Transcription.nlp`).
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass
@@ -290,19 +291,23 @@ class Transcription:
         for step in (self.dynamics.step_zero_momentum, self.dynamics.step):
             f = self.compiled(step)
             f(np.zeros(f.size1_in(0)), np.zeros(NU), 0.0)  # CasADi compiles at the first call
-        # The derivatives are compiled when an NLP first needs them: a small soft problem from rest
-        # (both kinds of final-rate handling share the reduced model's derivatives).
-        for at_rest in (True, False):
-            nlp = self.nlp(2, True, True, at_rest, True, TerminalSet())
+        # The derivatives are compiled when an NLP first needs them: small soft problems from rest
+        # (both kinds of final-rate handling share the reduced model's derivatives). CasADi asks
+        # for a derivative of as many directions as the NLP's sparsity needs: one interval needs
+        # fewer than two or more (fwd13 against fwd20 for the full model), and a re-plan near the
+        # end of a fall has one; compiled there, it took 23-45 s in flight. Every other kind of
+        # NLP, hard or soft, 2 to 8 intervals, asks for these same functions (a probe, 0.28.0).
+        for n, at_rest in itertools.product((1, 2), (True, False)):
+            nlp = self.nlp(n, True, True, at_rest, True, TerminalSet())
             nx = NZ if at_rest else NX
             x0 = np.zeros(nx)
             x0[0] = 1.0
             nlp.opti.set_value(nlp.x0, x0)
-            nlp.opti.set_value(nlp.dts, np.full(2, 0.02))
+            nlp.opti.set_value(nlp.dts, np.full(n, 0.02))
             nlp.opti.set_value(nlp.tgt, [0.0, 0.0, 1.0, 0.0])
             nlp.opti.set_value(nlp.rho, 1.0)
-            nlp.opti.set_initial(nlp.X, np.tile(x0, (3, 1)).T)
-            nlp.opti.set_initial(nlp.U, np.zeros((NU, 2)))
+            nlp.opti.set_initial(nlp.X, np.tile(x0, (n + 1, 1)).T)
+            nlp.opti.set_initial(nlp.U, np.zeros((NU, n)))
             try:
                 nlp.opti.solve_limited()
             except RuntimeError:  # whatever IPOPT makes of it: the functions are compiled by now
