@@ -418,26 +418,16 @@ def test_compile_leaves_no_derivative_for_a_solve_to_compile(tmp_path) -> None:
     fall they took 23-45 s before 0.28.0) and of three, add no compiled file. A fresh process with
     its own temporary folder, where CasADi writes the C code it compiles."""
     code = """
-import glob, itertools, numpy as np
-from twinbody_gym.ocp import TerminalSet, Weights
-from twinbody_gym.ocp.transcription import NU, NX, NZ, Transcription
+import glob, itertools
+from twinbody_gym.ocp import Weights
+from twinbody_gym.ocp.transcription import Transcription
 from twinbody_gym.params import TwinBodyParams
 tr = Transcription(TwinBodyParams(), Weights(), 300, True)
 tr.compile()
 compiled = set(glob.glob("jit_tmp*.c", root_dir=TMP))
 assert compiled, "nothing was compiled"
 for n, yaw_free, soft, at_rest in itertools.product((1, 3), (True, False), (True, False), (True, False)):
-    nlp = tr.nlp(n, yaw_free, soft, at_rest, True, TerminalSet())
-    x0 = np.zeros(NZ if at_rest else NX)
-    x0[0] = 1.0
-    o = nlp.opti
-    o.set_value(nlp.x0, x0); o.set_value(nlp.dts, np.full(n, 0.04)); o.set_value(nlp.tgt, [0.0, 0.0, 1.0, 0.0])
-    o.set_value(nlp.hinge_tgt, [0.0, 0.0]); o.set_value(nlp.rho, 1.0)
-    o.set_initial(nlp.X, np.tile(x0, (n + 1, 1)).T); o.set_initial(nlp.U, np.zeros((NU, n)))
-    try:
-        o.solve_limited()
-    except RuntimeError:
-        pass
+    tr.trial_solve(n, yaw_free, soft, at_rest)
     new = set(glob.glob("jit_tmp*.c", root_dir=TMP)) - compiled
     assert not new, f"n={n} yaw_free={yaw_free} soft={soft} at_rest={at_rest} compiled {len(new)} more"
 print("ok", len(compiled))

@@ -298,19 +298,25 @@ class Transcription:
         # end of a fall has one; compiled there, it took 23-45 s in flight. Every other kind of
         # NLP, hard or soft, 2 to 8 intervals, asks for these same functions (a probe, 0.28.0).
         for n, at_rest in itertools.product((1, 2), (True, False)):
-            nlp = self.nlp(n, True, True, at_rest, True, TerminalSet())
-            nx = NZ if at_rest else NX
-            x0 = np.zeros(nx)
-            x0[0] = 1.0
-            nlp.opti.set_value(nlp.x0, x0)
-            nlp.opti.set_value(nlp.dts, np.full(n, 0.02))
-            nlp.opti.set_value(nlp.tgt, [0.0, 0.0, 1.0, 0.0])
-            nlp.opti.set_value(nlp.rho, 1.0)
-            nlp.opti.set_initial(nlp.X, np.tile(x0, (n + 1, 1)).T)
-            nlp.opti.set_initial(nlp.U, np.zeros((NU, n)))
-            try:
-                nlp.opti.solve_limited()
-            except RuntimeError:  # whatever IPOPT makes of it: the functions are compiled by now
-                pass
+            self.trial_solve(n, yaw_free=True, soft=True, at_rest=at_rest)
         _COMPILED.add(self.params)
         return time.perf_counter() - start
+
+    def trial_solve(self, n: int, yaw_free: bool, soft: bool, at_rest: bool) -> None:
+        """Solve the NLP of ``n`` intervals of this kind once (zero-momentum final rates, the
+        default terminal set), from rest at the identity orientation with zero torques, whatever
+        IPOPT makes of it: what makes CasADi compile the derivatives that kind of NLP asks for."""
+        nlp = self.nlp(n, yaw_free, soft, at_rest, True, TerminalSet())
+        x0 = np.zeros(NZ if at_rest else NX)
+        x0[0] = 1.0
+        nlp.opti.set_value(nlp.x0, x0)
+        nlp.opti.set_value(nlp.dts, np.full(n, 0.02))
+        nlp.opti.set_value(nlp.tgt, [0.0, 0.0, 1.0, 0.0])
+        nlp.opti.set_value(nlp.hinge_tgt, [0.0, 0.0])
+        nlp.opti.set_value(nlp.rho, 1.0)
+        nlp.opti.set_initial(nlp.X, np.tile(x0, (n + 1, 1)).T)
+        nlp.opti.set_initial(nlp.U, np.zeros((NU, n)))
+        try:
+            nlp.opti.solve_limited()
+        except RuntimeError:  # whatever IPOPT makes of it: the functions are compiled by now
+            pass
