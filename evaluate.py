@@ -19,7 +19,9 @@ policy's draws are not). On ``TwinBody-Goal-v0`` the policies fly its flat obser
 entries, that env's layout) and the report adds the table by goal kind. A learned policy is the
 file shipped for the env: ``dagger`` on the goal env and on the Table I envs is the one trained on
 the goal env (``agents.registry.PolicyEntry.shipped_by_env``), e.g. ``python evaluate.py --env
-TwinBody-Case2-v0 --policies dagger``. Errors in the arguments
+TwinBody-Case2-v0 --policies dagger``; ``dagger_aimed`` is that DAgger aimed on the model
+(``agents.aiming``: at each release it is flown on a nominal copy of the env toward its goal and
+goals tilted a few degrees off, and flies the drop toward the first that lands there). Errors in the arguments
 (a missing model file, an unknown policy or env id) print one line and exit with status 2.
 """
 

@@ -23,7 +23,7 @@ from agents.shipped import (
     PRETRAINED_MODEL,
     PRETRAINED_ROBUST_SAC,
 )
-from twinbody_gym.ids import CASE_ENV_IDS, GOAL_ENV_ID
+from twinbody_gym.ids import CASE_ENV_IDS, ENV_ID, GOAL_ENV_ID
 from twinbody_gym.observation import Obs
 
 
@@ -106,6 +106,16 @@ def _imitation(kind: str) -> Callable[[gym.Env | None, Path | None, int], Any]:
             raise PolicyLoadError(str(err)) from None
 
     return load
+
+
+def make_aimed(env: gym.Env | None, path: Path | None = None, drops: int = 1) -> Any:
+    """The DAgger policy for ``env`` (the shipped one, or ``path``), aimed on the model: at each
+    release it is flown toward the first of its goal and the goal's aimed-off goals that it lands on
+    a nominal copy of the env (:class:`agents.aiming.AimedPolicy`)."""
+    from agents.aiming import AimedPolicy
+
+    dagger = for_observation(_imitation("dagger")(env, path, drops), POLICIES["dagger"], env)
+    return AimedPolicy(dagger, env.spec.id if env.spec is not None else ENV_ID)
 
 
 def make_expert(
@@ -206,6 +216,7 @@ POLICIES: dict[str, PolicyEntry] = {
         PolicyEntry(
             "expert_guided", lambda env, path, drops=1: make_expert(env, path, drops, guided=True), per_env=True
         ),
+        PolicyEntry("dagger_aimed", make_aimed, per_env=True),
         PolicyEntry("bc", _imitation("bc"), PRETRAINED_BC, "--bc-model", obs_size=Obs.size),
         PolicyEntry("zero", lambda env, path, drops=1: ZeroTorquePolicy()),
         # A fresh generator per env: each env's draws are reproducible on their own.
