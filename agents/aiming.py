@@ -1,10 +1,12 @@
 """A goal-conditioned policy that chooses where to aim: aimed-off goals tried on the model first.
 
-The goal DAgger misses about a quarter of the goals the expert lands, most of them by a little:
-the L-body 10-20° off, or the R-body touching a millimetre before the face. Asked for a slightly
-different goal, the same network flies a different flight, and flights toward goals tilted a few
-degrees off land drops that the goal itself misses: of the 400 drops E (seeds 3,006,200-3,006,599)
-the shipped goal DAgger lands 166 as asked and 200 when any of its flights toward the goal and 18
+The goal DAgger misses about a quarter of the goals the expert lands, many of them by a little: of
+the 28 face goals of the drops F it misses and the expert lands, 16 touch with the R-body first (12
+of them with the L-body within the criterion's 10°; of 10 measured, 9 had the R-body 0.1-2.2 mm
+low), and half of the rest land 10-20° off. Asked for a slightly different goal, the same network
+flies a different flight, and flights toward goals tilted a few degrees off land drops that the
+goal itself misses: of the 400 drops E (seeds 3,006,200-3,006,599) the shipped goal DAgger lands
+166 as asked and 200 when any of its flights toward the goal and 18
 goals tilted 3°, 6° and 10° off counts (``bench/aim_tilt.py``).
 
 :class:`AimedPolicy` makes that a policy. At a drop's release it flies its policy on a private copy
