@@ -16,7 +16,7 @@ from twinbody_gym.observation import Obs
 from twinbody_gym.rollout import rollout
 from twinbody_gym.wrappers import make_flat
 
-#: A drop of the drops E whose face goal the shipped goal DAgger misses and lands aimed 6° off.
+#: A drop of the drops E whose face goal the shipped goal DAgger misses as asked and lands aimed.
 MISSED_AS_ASKED = 3006205
 
 
