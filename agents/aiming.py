@@ -133,7 +133,7 @@ class AimedPolicy:
         release): the goal itself if its flight on the model lands, else the first aimed-off goal
         whose flight lands (all flown at once), else the goal itself."""
         obs = np.asarray(observation, dtype=float)
-        if abs(obs[Obs.com_speed]) > 1e-9:  # not a release: nothing to reset the model to
+        if not self.guess.is_release(obs):  # nothing to reset the model to
             self.flights.append(0)
             return None
         options = self.guess.drop_options(obs)

@@ -108,14 +108,18 @@ def _imitation(kind: str) -> Callable[[gym.Env | None, Path | None, int], Any]:
     return load
 
 
+def env_dagger(env: gym.Env, path: Path | None = None, drops: int = 1) -> Any:
+    """The DAgger policy shipped for ``env`` (or the one at ``path``), fitted to its observation."""
+    return for_observation(_imitation("dagger")(env, path, drops), POLICIES["dagger"], env)
+
+
 def make_aimed(env: gym.Env | None, path: Path | None = None, drops: int = 1) -> Any:
     """The DAgger policy for ``env`` (the shipped one, or ``path``), aimed on the model: at each
     release it is flown toward the first of its goal and the goal's aimed-off goals that it lands on
     a nominal copy of the env (:class:`agents.aiming.AimedPolicy`)."""
     from agents.aiming import AimedPolicy
 
-    dagger = for_observation(_imitation("dagger")(env, path, drops), POLICIES["dagger"], env)
-    return AimedPolicy(dagger, env.spec.id if env.spec is not None else ENV_ID)
+    return AimedPolicy(env_dagger(env, path, drops), env.spec.id if env.spec is not None else ENV_ID)
 
 
 def make_expert(
@@ -146,8 +150,7 @@ def make_expert(
     if guided:
         from agents.warm_start import guided_expert
 
-        dagger = for_observation(_imitation("dagger")(env, None, drops), POLICIES["dagger"], env)
-        expert = guided_expert(env, dagger, jit=jit, replanning=replanning, reproducible=reproducible, **kwargs)
+        expert = guided_expert(env, env_dagger(env, None, drops), jit=jit, replanning=replanning, reproducible=reproducible, **kwargs)
     else:
         expert = (ReplanningExpert if replanning else ExpertPolicy).for_env(env, jit=jit, **kwargs)
     expert.compile()  # the decision times are those of solves, not of the compiler

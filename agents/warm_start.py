@@ -88,9 +88,15 @@ class PolicyGuess:
             ("goal" if self.env_id == GOAL_ENV_ID else "target"): target,
         }
 
+    @staticmethod
+    def is_release(obs: Array) -> bool:
+        """Whether ``obs`` describes a release (the centre of mass at rest), the only state the copy
+        can be reset to."""
+        return abs(float(np.asarray(obs)[Obs.com_speed])) <= 1e-9
+
     def __call__(self, obs: Array) -> Array | None:
         obs = np.asarray(obs, dtype=float)
-        if abs(obs[Obs.com_speed]) > 1e-9:  # not a release: no drop to reset the copy to
+        if not self.is_release(obs):  # no drop to reset the copy to
             return None
         first, _ = self.env.reset(options=self.drop_options(obs))
         return np.array([np.clip(step.action, -1.0, 1.0) for step in rollout(self.env, self.policy, obs=first)])

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.aiming import AIM_AXES, AIM_TILTS, AimedPolicy, aim_offsets
-from agents.registry import POLICIES, for_observation
+from agents.registry import env_dagger
 from twinbody_gym.ids import GOAL_ENV_ID
 from twinbody_gym.parallel import add_backend_arguments, backend_from_args
 from twinbody_gym.wrappers import make_flat
@@ -36,7 +36,7 @@ from twinbody_gym.wrappers import make_flat
 def _worker(env_id: str) -> tuple[Any, Any]:
     """The env and its shipped DAgger, once per worker process."""
     env = make_flat(env_id)
-    return env, for_observation(POLICIES["dagger"].load(env, None, 1), POLICIES["dagger"], env)
+    return env, env_dagger(env)
 
 
 def ring_name(rings: tuple[float, ...]) -> str:
