@@ -3,16 +3,19 @@
 On ``--episodes`` drops from ``--seed`` of ``--env``, flies the shipped DAgger on the model (the
 nominal copy :class:`~agents.aiming.AimedPolicy` flies) toward the drop's goal and toward its
 aimed-off goals on every ring of ``--rings`` (tilts in degrees; :data:`~agents.aiming.AIM_AXES`
-axes a ring unless ``--axes``), and records which flights land. ``AimedPolicy`` with a set of
-rings lands a drop of the nominal env when one of the flights of its rings (or the goal's own)
-lands there, so each set of ``--sets`` (rings joined by ``+``) is scored by that: landings by goal
-kind, as asked and aimed. Pick the rings on drops that will not measure them.
+axes a ring unless ``--axes``), and records which flights land; with ``--members``, it flies each
+of the ensemble's members alone toward the same goals too (``AimedPolicy`` tries them where the
+ensemble lands none).
+``AimedPolicy`` with a set of rings lands a drop of the nominal env when one of the flights of its
+rings (or the goal's own) lands there, so each set of ``--sets`` (rings joined by ``+``) is scored
+by that: landings by goal kind, as asked and aimed, and aimed with the members. Pick the rings on
+drops that will not measure them.
 
     python bench/aim_tilt.py --seed 3006200 --episodes 400 --rings 3,6,10 --sets 3,6,10,3+6,3+6+10 \\
-        --workers 2 --json bench/results/aim_tilt.json
+        --members --workers 2 --json bench/results/aim_tilt.json
 
 Last line: ``aimed_over_dagger: X``, the landings with the shipped rings
-(:data:`~agents.aiming.AIM_TILTS`) over the landings as asked.
+(:data:`~agents.aiming.AIM_TILTS`), and the members if flown, over the landings as asked.
 """
 
 from __future__ import annotations
@@ -44,16 +47,24 @@ def ring_name(rings: tuple[float, ...]) -> str:
     return "+".join(f"{t:g}" for t in rings)
 
 
-def fly(seeds: list[int], env_id: str, rings: tuple[float, ...], axes: int) -> list[dict[str, Any]]:
+def fly(
+    seeds: list[int], env_id: str, rings: tuple[float, ...], axes: int, members: bool = False
+) -> list[dict[str, Any]]:
     """For each drop of ``seeds``: its goal kind, and whether each flight on the model lands (the goal
-    first, then ``axes`` aimed-off goals per ring of ``rings``, degrees)."""
+    first, then ``axes`` aimed-off goals per ring of ``rings``, degrees); with ``members``, the same
+    for each member of the ensemble alone (``members_landed``)."""
     env, dagger = _worker(env_id)
-    aimed = AimedPolicy(dagger, env_id, tuple(math.radians(t) for t in rings), axes)
+    pilots = list(getattr(dagger, "members", ())) if members else []
+    aimed = AimedPolicy(dagger, env_id, tuple(math.radians(t) for t in rings), axes, members=pilots)
     rows = []
     for seed in seeds:
         obs, info = env.reset(seed=seed)
-        landed = aimed.landings(aimed.guess.drop_options(obs), aimed.offsets)
-        rows.append({"seed": seed, "goal_kind": info.get("goal_kind"), "landed": landed})
+        options = aimed.guess.drop_options(obs)
+        landed = aimed.landings(options, aimed.offsets)
+        row = {"seed": seed, "goal_kind": info.get("goal_kind"), "landed": landed}
+        if members:
+            row["members_landed"] = [aimed.landings(options, aimed.offsets, m) for m in pilots]
+        rows.append(row)
     return rows
 
 
@@ -63,8 +74,12 @@ def tally(
     """Landings by goal kind as asked and aimed with each set of rings (each a subset of ``rings``)."""
     kinds = sorted({str(r["goal_kind"]) for r in rows})
 
-    def count(flights: list[int]) -> dict[str, int]:
-        hit = [any(r["landed"][i] for i in flights) for r in rows]
+    def count(flights: list[int], members: bool = False) -> dict[str, int]:
+        def lands(row: dict[str, Any]) -> bool:
+            flown = [row["landed"], *(row.get("members_landed", []) if members else [])]
+            return any(landed[i] for landed in flown for i in flights)
+
+        hit = [lands(r) for r in rows]
         by_kind = {k: sum(h for h, r in zip(hit, rows) if str(r["goal_kind"]) == k) for k in kinds}
         return {**by_kind, "all": sum(hit)}
 
@@ -72,6 +87,8 @@ def tally(
     for chosen in sets:
         flights = [0] + [1 + rings.index(t) * axes + j for t in chosen for j in range(axes)]
         table[f"aimed {ring_name(chosen)} deg"] = count(flights)
+        if any("members_landed" in r for r in rows):
+            table[f"aimed {ring_name(chosen)} deg, members"] = count(flights, members=True)
     return table
 
 
@@ -83,6 +100,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rings", default="3,6,10", help="the rings flown: tilts in degrees, comma-separated")
     parser.add_argument("--sets", default="3,6,10,3+6,3+6+10", help="sets of those rings scored, + within a set")
     parser.add_argument("--axes", type=int, default=AIM_AXES, help=f"tilt axes a ring (default {AIM_AXES})")
+    parser.add_argument(
+        "--members", action="store_true", help="fly each of the ensemble's members alone toward the same goals too"
+    )
     parser.add_argument("--json", type=Path, default=None, help="write the table and the drops here")
     add_backend_arguments(parser)
     args = parser.parse_args(argv)
@@ -97,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
     seeds = list(range(args.seed, args.seed + args.episodes))
-    work = functools.partial(fly, env_id=args.env, rings=rings, axes=args.axes)
+    work = functools.partial(fly, env_id=args.env, rings=rings, axes=args.axes, members=args.members)
     with backend_from_args(args, items=len(seeds)) as backend:
         rows = backend.map(work, seeds, chunk=10, desc="aim")
     table = tally(rows, rings, args.axes, sets)
@@ -111,11 +131,13 @@ def main(argv: list[str] | None = None) -> int:
             "episodes": args.episodes,
             "rings": rings,
             "axes": args.axes,
+            "members": args.members,
             "table": table,
             "drops": rows,
         }
         args.json.write_text(json.dumps(result, indent=1) + "\n")
     default = f"aimed {ring_name(tuple(round(math.degrees(t), 6) for t in AIM_TILTS))} deg"
+    default += ", members" if args.members else ""
     if default in table and table["as asked"]["all"]:
         print(f"aimed_over_dagger: {table[default]['all'] / table['as asked']['all']:.3f}")
     return 0

@@ -33,16 +33,32 @@ def test_a_set_lands_a_drop_when_the_goal_or_one_of_its_rings_flights_lands():
     assert table["aimed 3+6 deg"] == {"face": 2, "orientation": 1, "all": 3}
 
 
+def test_with_members_a_set_lands_a_drop_when_the_ensemble_or_a_member_lands_one_of_its_flights():
+    rows = [
+        {**_row(0, "face", [False, True, False]), "members_landed": [[False] * 3, [False] * 3]},
+        {**_row(1, "face", [False, False, False]), "members_landed": [[False] * 3, [False, True, False]]},
+        {**_row(2, "face", [False, False, False]), "members_landed": [[False, False, True], [False] * 3]},
+        {**_row(3, "face", [False, False, False]), "members_landed": [[False] * 3, [False] * 3]},
+    ]
+    # One ring of two axes: flights [goal, ring 3 (2)], for the ensemble and for each member.
+    table = aim_tilt.tally(rows, (3.0,), 2, ((3.0,),))
+    assert table["aimed 3 deg"]["all"] == 1
+    assert table["aimed 3 deg, members"] == {"face": 3, "all": 3}
+
+
 def test_the_flights_are_those_of_the_policy_on_the_model(tmp_path):
     out = tmp_path / "aim.json"
     assert aim_tilt.main(["--seed", "3006205", "--episodes", "2", "--rings", "3", "--sets", "3", "--axes", "2",
-                          "--workers", "1", "--json", str(out)]) == 0  # fmt: skip
+                          "--members", "--workers", "1", "--json", str(out)]) == 0  # fmt: skip
     result = json.loads(out.read_text())
     first = result["drops"][0]
     # Drop 3,006,205 of E: its face goal missed as asked, landed aimed (tests/test_aiming.py).
     assert first["seed"] == 3006205 and first["goal_kind"] == "face" and len(first["landed"]) == 3
     assert first["landed"][0] is False and any(first["landed"][1:])
     assert result["table"]["aimed 3 deg"]["all"] >= result["table"]["as asked"]["all"] + 1
+    # Each member of the ensemble flown alone toward the same goals.
+    assert len(first["members_landed"]) >= 2 and all(len(m) == 3 for m in first["members_landed"])
+    assert result["table"]["aimed 3 deg, members"]["all"] >= result["table"]["aimed 3 deg"]["all"]
 
 
 @pytest.mark.parametrize(

@@ -18,6 +18,9 @@ from twinbody_gym.wrappers import make_flat
 
 #: A drop of the drops E whose face goal the shipped goal DAgger misses as asked and lands aimed.
 MISSED_AS_ASKED = 3006205
+#: A drop of the drops E whose face goal the shipped goal DAgger lands toward none of its goals, and
+#: its third member alone lands (``bench/results/aim_tilt.json``).
+LANDED_BY_A_MEMBER = 3006207
 
 
 class Echo:
@@ -86,7 +89,7 @@ def test_a_goal_landed_as_asked_is_flown_as_asked(goal_dagger):
     plain = [s.action for s in rollout(env, goal_dagger, seed=landed)]
     aimed = AimedPolicy(goal_dagger, "TwinBody-Goal-v0")
     flown = [s.action for s in rollout(env, aimed, seed=landed)]
-    assert aimed.chosen == [0] and aimed.flights == [1]
+    assert aimed.chosen == [(0, 0)] and aimed.flights == [1]
     np.testing.assert_array_equal(np.array(flown), np.array(plain))
 
 
@@ -96,9 +99,26 @@ def test_a_goal_missed_as_asked_is_landed_aimed_off(goal_dagger):
     aimed = AimedPolicy(goal_dagger, "TwinBody-Goal-v0")
     record = run_episode(env, aimed, MISSED_AS_ASKED)
     # Its choice on the model is the flight the env then flies: the copy is the same physics.
-    assert record.success and aimed.chosen[0] >= 1 and aimed.flights == [1 + len(AIM_TILTS) * AIM_AXES]
+    pilot, goal = aimed.chosen[0]
+    assert record.success and pilot == 0 and goal >= 1 and aimed.flights == [1 + len(AIM_TILTS) * AIM_AXES]
     # The same drop again: the same choice (no state carried over between drops).
     assert run_episode(env, aimed, MISSED_AS_ASKED).success and aimed.chosen == [aimed.chosen[0]] * 2
+
+
+def test_a_drop_no_goal_of_the_ensemble_lands_is_flown_by_the_first_member_that_lands_one(goal_dagger):
+    env = make_flat("TwinBody-Goal-v0")
+    goals = 1 + len(AIM_TILTS) * AIM_AXES
+    alone = AimedPolicy(goal_dagger, "TwinBody-Goal-v0")
+    assert not run_episode(env, alone, LANDED_BY_A_MEMBER).success
+    assert alone.chosen == [(0, 0)] and alone.flights == [goals]  # none lands: the goal itself
+    aimed = AimedPolicy(goal_dagger, "TwinBody-Goal-v0", members=list(goal_dagger.members))
+    assert aimed.pilots[1:] == list(goal_dagger.members)
+    record = run_episode(env, aimed, LANDED_BY_A_MEMBER)
+    ((pilot, goal),) = aimed.chosen
+    # The members before it were flown toward every goal and landed none; it flies the drop.
+    assert record.success and pilot >= 1 and 0 <= goal < goals and aimed.flights == [goals * (1 + pilot)]
+    plain = run_episode(env, AimedGoal(goal_dagger.members[pilot - 1], aimed.offsets[goal]), LANDED_BY_A_MEMBER)
+    assert plain.success and plain.energy == pytest.approx(record.energy, rel=1e-12)
 
 
 def test_a_drop_joined_after_its_release_is_flown_toward_its_goal(goal_dagger):
@@ -117,3 +137,4 @@ def test_evaluate_knows_the_aimed_dagger():
     assert entry.per_env
     policy = entry.load(make_flat("TwinBody-Goal-v0"), None, 1)
     assert isinstance(policy, AimedPolicy)
+    assert len(policy.pilots) == 1 + len(policy.policy.members)  # the ensemble, then each member
