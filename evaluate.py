@@ -21,8 +21,10 @@ file shipped for the env: ``dagger`` on the goal env and on the Table I envs is 
 the goal env (``agents.registry.PolicyEntry.shipped_by_env``), e.g. ``python evaluate.py --env
 TwinBody-Case2-v0 --policies dagger``; ``dagger_aimed`` is that DAgger aimed on the model
 (``agents.aiming``: at each release it is flown on a nominal copy of the env toward its goal and
-goals tilted a few degrees off, and flies the drop toward the first that lands there). Errors in the arguments
-(a missing model file, an unknown policy or env id) print one line and exit with status 2.
+goals tilted a few degrees off, then each of its members alone, and flies the drop as the first
+flight that lands there). Parallel workers give torch one thread each (the workers share the
+cores). Errors in the arguments (a missing model file, an unknown policy or env id) print one line
+and exit with status 2.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ import gymnasium as gym
 
 import twinbody_gym
 from agents.evaluation import EpisodeRecord, Trajectory, run_episode, run_policy, summarize
-from agents.registry import POLICIES, PolicyLoadError, for_observation
+from agents.registry import POLICIES, PolicyLoadError, for_observation, one_thread_a_worker
 from twinbody_gym.goals import GOAL_KINDS
 from twinbody_gym.ids import CASE_ENV_IDS, ENV_ID, GOAL_ENV_ID
 from twinbody_gym.parallel import BackendError, add_backend_arguments, backend_from_args
@@ -107,6 +109,7 @@ def fly(name: str, path: Path | None, env_id: str, drops: int, seeds: list[int])
     """The policy on the drops ``seeds`` of ``env_id``, in a worker (policy and env built once per worker)."""
     key = (name, path, env_id, drops)
     if key not in _WORKER_POLICIES:
+        one_thread_a_worker()  # the workers share the cores
         env = make_flat(env_id)
         _WORKER_POLICIES[key] = (env, for_observation(POLICIES[name].load(env, path, drops), POLICIES[name], env))
     env, policy = _WORKER_POLICIES[key]

@@ -18,12 +18,17 @@ drop's own goal, it flies the aimed-off goals there side by side (one batched de
 takes the first that lands, in the order of :func:`aim_offsets`; where none lands, it flies each
 member of the ensemble in turn toward the goal and every aimed-off goal, and takes the first
 member's first landing (the policy toward the goal itself where nothing lands). It then flies the
-drop so. Every action is a network's: the model only picks which of the shipped networks flies
-and which goal it is shown. An aimed-off goal is the goal's L-body orientation ``R*`` turned about a
+drop with that network toward that goal. Every action is a network's: the model only picks which
+of the shipped networks flies and which goal it is shown. An aimed-off goal is the goal's L-body orientation ``R*`` turned about a
 horizontal axis by one of :data:`AIM_TILTS`, :data:`AIM_AXES` axes evenly around the vertical; a face
 goal stays a face goal (the turn about the vertical free), its hinge angles are kept. On the
 nominal env the copy is the env's own physics, so the drop lands when one of those flights did;
 on ``TwinBody-Robust-v0`` the copy is the nominal model and the env is not.
+
+On 1,200 drops nothing chose (F, G and H, seeds 3,006,630-3,007,829) it lands 631 of the expert's
+669 landings, 0.943, against 0.734 as asked (``docs/results.md`` 0.30.0). The choice is a
+planner's: up to 209 flights on the model, 1.83 s median at a drop's first decision alone on the
+machine (0.10 s where the goal's own flight lands); every later decision is the network's.
 
     python evaluate.py --env TwinBody-Goal-v0 --policies dagger,dagger_aimed,expert
 """

@@ -183,6 +183,16 @@ class ObservationLayout:
         return self.policy.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
 
 
+def one_thread_a_worker() -> None:
+    """Give torch one thread in this process: call it in a worker process that flies policies beside
+    other workers on the same cores. The networks are small; with a thread per core in each of two
+    processes on two cores the goal ensemble takes 4-5 times as long a decision (at a batch of 18:
+    23-25 ms, one thread each 6-9 ms; ``docs/results.md`` 0.30.0)."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def for_observation(policy: Any, entry: PolicyEntry, env: gym.Env) -> Any:
     """``policy`` as it can fly ``env``'s observations (see :attr:`PolicyEntry.obs_size`)."""
     size = env.observation_space.shape[0]

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.aiming import AIM_AXES, AIM_TILTS, AimedPolicy, aim_offsets
-from agents.registry import env_dagger
+from agents.registry import env_dagger, one_thread_a_worker
 from twinbody_gym.ids import GOAL_ENV_ID
 from twinbody_gym.parallel import add_backend_arguments, backend_from_args
 from twinbody_gym.wrappers import make_flat
@@ -38,6 +38,7 @@ from twinbody_gym.wrappers import make_flat
 @functools.lru_cache(maxsize=1)
 def _worker(env_id: str) -> tuple[Any, Any]:
     """The env and its shipped DAgger, once per worker process."""
+    one_thread_a_worker()  # the workers share the cores
     env = make_flat(env_id)
     return env, env_dagger(env)
 

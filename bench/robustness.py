@@ -58,7 +58,7 @@ import numpy as np
 import twinbody_gym  # noqa: F401  (registers the envs)
 from agents.dagger import LABEL_CLEARANCE
 from agents.evaluation import run_episode, wilson_interval
-from agents.registry import POLICIES, PolicyLoadError
+from agents.registry import POLICIES, PolicyLoadError, one_thread_a_worker
 from agents.warm_start import GUIDED_ITERATION_BUDGET, GUIDED_STAGES, GUIDED_TIME_BUDGET, PolicyGuess
 from twinbody_gym.expert import ExpertPolicy
 from twinbody_gym.ids import ENV_ID
@@ -259,6 +259,7 @@ def _expert(policy: str, env: gym.Env) -> ExpertPolicy:
 
 def _learned(policy: str, env: gym.Env, paths: dict[str, str | None]) -> Any:
     if policy not in _LEARNED:
+        one_thread_a_worker()  # the workers share the cores
         path = paths.get(policy)
         _LEARNED[policy] = POLICIES[policy].load(env, None if path is None else Path(path), 1)
     return _LEARNED[policy]

@@ -574,3 +574,16 @@ def test_the_yaw_invariant_policy_ignores_a_turn_about_the_vertical() -> None:
     np.testing.assert_array_equal(
         extractor(th.as_tensor(case1[None], dtype=th.float32))[0].numpy(), case1.astype(np.float32)
     )
+
+
+def test_a_parallel_worker_of_evaluate_flies_with_one_torch_thread():
+    # Two workers on two cores with a torch thread pool each slow each other several-fold.
+    import torch
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        records = evaluate.fly("zero", None, "TwinBody-v0", 1, [0])
+        assert len(records) == 1 and torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
