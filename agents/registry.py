@@ -113,17 +113,18 @@ def env_dagger(env: gym.Env, path: Path | None = None, drops: int = 1) -> Any:
     return for_observation(_imitation("dagger")(env, path, drops), POLICIES["dagger"], env)
 
 
-def make_aimed(env: gym.Env | None, path: Path | None = None, drops: int = 1) -> Any:
+def make_aimed(env: gym.Env | None, path: Path | None = None, drops: int = 1, **aim: Any) -> Any:
     """The DAgger policy for ``env`` (the shipped one, or ``path``), aimed on the model: at each
     release it is flown toward the first of its goal and the goal's aimed-off goals that it lands on
     a nominal copy of the env, or, where it lands none, an ensemble's first member alone that lands
-    one (:class:`agents.aiming.AimedPolicy`)."""
+    one (:class:`agents.aiming.AimedPolicy`, its members fitted to the env's observation like the
+    ensemble; ``aim``: its ``tilts`` and ``axes``)."""
     from agents.aiming import AimedPolicy
 
     dagger = _imitation("dagger")(env, path, drops)
     members = [for_observation(m, POLICIES["dagger"], env) for m in getattr(dagger, "members", ())]
     env_id = env.spec.id if env.spec is not None else ENV_ID
-    return AimedPolicy(for_observation(dagger, POLICIES["dagger"], env), env_id, members=members)
+    return AimedPolicy(for_observation(dagger, POLICIES["dagger"], env), env_id, members=members, **aim)
 
 
 def make_expert(

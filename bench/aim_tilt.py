@@ -29,18 +29,18 @@ from pathlib import Path
 from typing import Any
 
 from agents.aiming import AIM_AXES, AIM_TILTS, AimedPolicy, aim_offsets
-from agents.registry import env_dagger, one_thread_a_worker
+from agents.registry import make_aimed, one_thread_a_worker
 from twinbody_gym.ids import GOAL_ENV_ID
 from twinbody_gym.parallel import add_backend_arguments, backend_from_args
 from twinbody_gym.wrappers import make_flat
 
 
 @functools.lru_cache(maxsize=1)
-def _worker(env_id: str) -> tuple[Any, Any]:
-    """The env and its shipped DAgger, once per worker process."""
+def _worker(env_id: str, rings: tuple[float, ...], axes: int) -> tuple[Any, AimedPolicy]:
+    """The env and its shipped DAgger aimed with ``rings`` (degrees), once per worker process."""
     one_thread_a_worker()  # the workers share the cores
     env = make_flat(env_id)
-    return env, env_dagger(env)
+    return env, make_aimed(env, tilts=tuple(math.radians(t) for t in rings), axes=axes)
 
 
 def ring_name(rings: tuple[float, ...]) -> str:
@@ -54,9 +54,8 @@ def fly(
     """For each drop of ``seeds``: its goal kind, and whether each flight on the model lands (the goal
     first, then ``axes`` aimed-off goals per ring of ``rings``, degrees); with ``members``, the same
     for each member of the ensemble alone (``members_landed``)."""
-    env, dagger = _worker(env_id)
-    pilots = list(getattr(dagger, "members", ())) if members else []
-    aimed = AimedPolicy(dagger, env_id, tuple(math.radians(t) for t in rings), axes, members=pilots)
+    env, aimed = _worker(env_id, rings, axes)
+    pilots = aimed.pilots[1:] if members else []
     rows = []
     for seed in seeds:
         obs, info = env.reset(seed=seed)
