@@ -7,6 +7,7 @@
     python evaluate.py --policies expert --workers 8      # the drops spread over 8 processes (or --backend ray)
     python evaluate.py --env TwinBody-Goal-v0 --no-cases  # a desired posture per drop: the table by goal kind too
     python evaluate.py --env TwinBody-Robust-v0 --policies expert,expert_replan,sac,sac_robust --no-cases
+    python evaluate.py --env TwinBody-Robust-v0 --policies dagger,dagger_lead --no-cases  # told the motors' lag
 
 Drop ``i`` is ``env.reset(seed=SEED + i)``. Per policy: landing success rate with its 95% Wilson
 interval, mean torque energy (N²·m²·s), energy relative to the expert on the drops both land,
@@ -22,7 +23,9 @@ the goal env (``agents.registry.PolicyEntry.shipped_by_env``), e.g. ``python eva
 TwinBody-Case2-v0 --policies dagger``; ``dagger_aimed`` is that DAgger aimed on the model
 (``agents.aiming``: at each release it is flown on a nominal copy of the env toward its goal and
 goals tilted a few degrees off, then each of its members alone, and flies the drop as the first
-flight that lands there). Parallel workers give torch one thread each (the workers share the
+flight that lands there). ``dagger_lead``, ``sac_lead`` and ``sac_robust_lead`` are those policies
+told the env's motor time constant, as the expert is, their commands leading the lag
+(``agents.lead``; on an env whose motors act at once, the policies themselves). Parallel workers give torch one thread each (the workers share the
 cores). Errors in the arguments (a missing model file, an unknown policy or env id) print one line
 and exit with status 2.
 """
@@ -203,8 +206,9 @@ def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
 
 def print_table(report: dict[str, Any]) -> None:
     print(f"\n{report['episodes']} drops of {report['env']} (seed {report['seed']}); model {report['model']}")
+    width = max(8, *map(len, report["policies"]))  # the names in one column
     header = (
-        f"{'policy':<8} {'success':>8} {'95% CI':>13} {'energy':>10} {'vs expert':>9} "
+        f"{'policy':<{width}} {'success':>8} {'95% CI':>13} {'energy':>10} {'vs expert':>9} "
         f"{'err med':>8} {'err p95':>8} {'rate med':>8} {'ms/step':>8} {'1st ms':>8}"
     )
     print(header)
@@ -213,7 +217,7 @@ def print_table(report: dict[str, Any]) -> None:
         lo, hi = s["success_ci95"]
         ratio = "-" if s["energy_ratio_to_expert"] is None else f"{s['energy_ratio_to_expert']:.2f}x"
         print(
-            f"{name:<8} {s['success_rate']:>8.1%} {f'{lo:.0%}-{hi:.0%}':>13} {s['energy_mean']:>10.3g} {ratio:>9} "
+            f"{name:<{width}} {s['success_rate']:>8.1%} {f'{lo:.0%}-{hi:.0%}':>13} {s['energy_mean']:>10.3g} {ratio:>9} "
             f"{_deg(s['orientation_error_deg_median'])} {_deg(s['orientation_error_deg_p95'])} "
             f"{_num(s['max_rate_median'])} {s['decision_time_ms_mean']:>8.3f} {s['first_decision_ms_median']:>8.1f}"
         )

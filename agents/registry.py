@@ -162,6 +162,22 @@ def make_expert(
     return expert
 
 
+def led(base: str) -> Callable[[gym.Env | None, Path | None, int], Any]:
+    """The loader of :data:`POLICIES`' ``base`` whose policy is led by the env's motors: its commands
+    lead their lag by the data sheet's time constant, as the expert's do (:class:`agents.lead.MotorLead`;
+    on an env whose motors act at once, ``base`` itself)."""
+
+    def load(env: gym.Env | None, path: Path | None = None, drops: int = 1) -> Any:
+        from agents.lead import MotorLead
+
+        if env is None:
+            raise PolicyLoadError(f"the {base}_lead policy needs the env whose motors it leads")
+        entry = POLICIES[base]
+        return MotorLead.for_env(for_observation(entry.load(env, path, drops), entry, env), env)
+
+    return load
+
+
 class ObservationLayout:
     """A policy trained on one observation layout flown on an env of another; the first 32 entries
     are ``TwinBody-v0``'s layout in both (:class:`~twinbody_gym.observation.Obs`):
@@ -235,6 +251,8 @@ POLICIES: dict[str, PolicyEntry] = {
             "expert_guided", lambda env, path, drops=1: make_expert(env, path, drops, guided=True), per_env=True
         ),
         PolicyEntry("dagger_aimed", make_aimed, per_env=True),
+        # Told the motors' data sheet, as the expert is: per env, whose time constant it reads.
+        *(PolicyEntry(f"{base}_lead", led(base), per_env=True) for base in ("dagger", "sac", "sac_robust")),
         PolicyEntry("bc", _imitation("bc"), PRETRAINED_BC, "--bc-model", obs_size=Obs.size),
         PolicyEntry("zero", lambda env, path, drops=1: ZeroTorquePolicy()),
         # A fresh generator per env: each env's draws are reproducible on their own.

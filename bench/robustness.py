@@ -14,7 +14,9 @@ every 50 ms within 30 ms, its first plan from the shipped DAgger's flight within
 4 mm clear of an R-body touch: :mod:`twinbody_gym.replanning`,
 :func:`agents.warm_start.guided_expert`; ``expert_replan`` here is 0.14.0's, its first plan the
 cascade's within 1.8 s, 1 mm clear), ``dagger`` and ``sac`` (trained on nominal drops),
-``sac_robust`` (trained on ``TwinBody-Robust-v0``). Both experts know the sensors' and motors'
+``sac_robust`` (the same recipe trained on ``TwinBody-Robust-v0``), and each of these three told
+the motors' time constant as the experts are, its commands leading their lag (``dagger_lead``,
+``sac_lead``, ``sac_robust_lead``: :mod:`agents.lead`). Both experts know the sensors' and motors'
 specifications (``ExpertPolicy.for_env``), not the episode's draws; their model is nominal.
 
     python bench/robustness.py --drops 40 --json bench/results/robustness.json --plot docs/robustness.png
@@ -75,9 +77,9 @@ LEVELS = (0.5, 1.0, 2.0)
 #: The re-planning expert of ``evaluate.py --policies expert_replan`` since 0.26.0 (guided, 4 mm clear);
 #: this bench's ``expert_replan`` is 0.14.0's, which it was until then.
 REPLANNER = "expert_replan_guided_margin"
-POLICY_NAMES = ("expert", REPLANNER, "dagger", "sac", "sac_robust")
+POLICY_NAMES = ("expert", REPLANNER, "dagger", "sac", "sac_robust", "dagger_lead", "sac_lead", "sac_robust_lead")
 #: The policies the figure draws (where flown in every condition): the table has every arm.
-PLOTTED = ("expert", REPLANNER, "expert_margin", "dagger", "sac", "sac_robust")
+PLOTTED = ("expert", REPLANNER, "expert_margin", "dagger", "sac", "sac_robust", "dagger_lead")
 #: The experts, built here on solvers shared by every condition. Not in the default list:
 #: ``expert_replan_unbounded``, the re-planning expert without its time budgets (the whole cascade at
 #: release, re-plans ended by IPOPT's iteration limit alone; its records are 0.10.0's, on the 20 ms
@@ -218,7 +220,7 @@ def option_suffix(options: list[str]) -> str:
 _ENVS: dict[str, gym.Env] = {}
 _OCPS: dict[str, LandingOCP] = {}  # per expert kind: the first plan's solver, its NLPs reused across conditions
 _REPLANNERS: dict[str, LandingOCP] = {}  # per re-planning expert: the re-plans' solver
-_LEARNED: dict[str, Any] = {}
+_LEARNED: dict[tuple[str, int | None], Any] = {}
 _COMPILED: set[str] = set()  # the experts compiled in this worker
 _GUESS: dict[str, PolicyGuess] = {}  # the guided experts' shared proposal (the shipped DAgger's flight)
 
@@ -258,11 +260,13 @@ def _expert(policy: str, env: gym.Env) -> ExpertPolicy:
 
 
 def _learned(policy: str, env: gym.Env, paths: dict[str, str | None]) -> Any:
-    if policy not in _LEARNED:
+    # A per-env policy (one led by the motors' data sheet) is built for each condition's env.
+    key = (policy, id(env)) if POLICIES[policy].per_env else (policy, None)
+    if key not in _LEARNED:
         one_thread_a_worker()  # the workers share the cores
         path = paths.get(policy)
-        _LEARNED[policy] = POLICIES[policy].load(env, None if path is None else Path(path), 1)
-    return _LEARNED[policy]
+        _LEARNED[key] = POLICIES[policy].load(env, None if path is None else Path(path), 1)
+    return _LEARNED[key]
 
 
 def fly(levels: tuple[float, ...], paths: dict[str, str | None], items: list[tuple[str, str, int]]) -> list[dict]:
@@ -387,7 +391,9 @@ def main(argv: list[str] | None = None) -> int:
         "--expert-option", action="append", default=[], metavar="KEY=VALUE",
         help=f"fly the experts with this changed ({', '.join(EXPERT_OPTIONS)}); their records are named <arm>[KEY=VALUE]",
     )  # fmt: skip
-    parser.add_argument("--sac-robust-model", default=None, help="the sac_robust policy's file (default: shipped)")
+    parser.add_argument(
+        "--sac-robust-model", default=None, help="the sac_robust (and sac_robust_lead) policy's file (default: shipped)"
+    )
     parser.add_argument("--json", type=Path, default=None, help="the summary; <json>.journal holds each drop")
     parser.add_argument("--plot", type=Path, default=None, help="a PNG of success against level")
     parser.add_argument("--replot", type=Path, default=None, help="only plot this summary")
@@ -428,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
     if set(flown) - set(known) or not flown:
         print(f"error: --conditions from {', '.join(known)}, got {args.conditions!r}")
         return 2
-    paths = {"sac_robust": args.sac_robust_model}
+    paths = {name: args.sac_robust_model for name in ("sac_robust", "sac_robust_lead")}
     probe = gym.make(ENV_ID)
     for p in policies:  # a missing or unreadable file fails now, not in a worker an hour in
         if arm(p)[0] not in EXPERTS:

@@ -37,6 +37,14 @@ def test_an_expert_option_names_the_arm_it_changes() -> None:
     assert robustness.arm("expert") == ("expert", {}) and robustness.option_suffix([]) == ""
 
 
+def test_a_led_policy_reads_each_conditions_motors() -> None:
+    """The led policies are built per condition: each leads its own env's motor lag (none nominal)."""
+    table = robustness.conditions((1.0, 2.0))
+    led = {c: robustness._learned("dagger_lead", robustness._env(c, table[c]), {}) for c in ("nominal", "motors@1", "motors@2")}
+    assert [led[c].time_constant for c in led] == [0.0, ROBUST.motor_time_constant, 2 * ROBUST.motor_time_constant]
+    assert robustness._learned("dagger_lead", robustness._env("motors@2", table["motors@2"]), {}) is led["motors@2"]
+
+
 def test_a_small_run_resumes_from_its_journal_and_plots(tmp_path: Path, capsys) -> None:
     out, png = tmp_path / "robust.json", tmp_path / "robust.png"
     argv = ["--drops", "2", "--policies", "zero", "--workers", "1", "--json", str(out), "--plot", str(png)]

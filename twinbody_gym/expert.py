@@ -42,6 +42,7 @@ from twinbody_gym.library import DEFAULT_LIBRARIES, PlanLibrary
 from twinbody_gym.observation import Obs
 from twinbody_gym.ocp import DEFAULT_STAGES, DualStart, LandingOCP, Solution, TerminalSet, Weights
 from twinbody_gym.params import TwinBodyParams
+from twinbody_gym.perturbations import lead_command
 from twinbody_gym.posture import Array
 from twinbody_gym.targets import Target
 
@@ -292,20 +293,13 @@ class ExpertPolicy:
         return [np.clip(np.array(means), -1.0, 1.0) * self.params.tau_max]
 
     def _lead(self, index: int, wanted: Array) -> Array:
-        """The command whose lagged torque averages ``wanted`` over the next control period.
-
-        A first-order motor starting at torque ``a`` under command ``c`` applies
-        ``c + (a - c) e^(-t/T)``, on average ``c + (a - c) β`` with ``β = T/h (1 - e^(-h/T))``
-        over a period ``h``: so ``c = (wanted - β a) / (1 - β)``, clipped to the bounds. The motor's
-        torque ``a`` is tracked from the expert's own commands (it is not observed)."""
+        """The command whose lagged torque averages ``wanted`` over the next control period
+        (:func:`~twinbody_gym.perturbations.lead_command`); the motors' torque is tracked from the
+        expert's own commands (it is not observed)."""
         if self.motor_time_constant <= 0:
             return wanted
-        h, T = self.control_period, self.motor_time_constant
-        decay = math.exp(-h / T)
-        beta = T / h * (1.0 - decay)
-        a = self._applied.get(index, np.zeros(2))
-        command = np.clip((wanted - beta * a) / (1.0 - beta), -1.0, 1.0)
-        self._applied[index] = command + (a - command) * decay
+        applied = self._applied.get(index, np.zeros(2))
+        command, self._applied[index] = lead_command(wanted, applied, self.motor_time_constant, self.control_period)
         return command
 
     def _revise(self, index: int, obs: Array, t: float) -> None:

@@ -208,3 +208,22 @@ def lagged_energy(tau_start: Array, tau_command: Array, time_constant: float, du
     e1 = -math.expm1(-duration / time_constant)
     e2 = -math.expm1(-2.0 * duration / time_constant)
     return c * c * duration + 2.0 * c * d * time_constant * e1 + d * d * time_constant / 2.0 * e2
+
+
+def lead_command(wanted: Array, applied: Array, time_constant: float, period: float) -> tuple[Array, Array]:
+    """The command whose first-order-lagged torque averages ``wanted`` over the next ``period`` (s),
+    and the torque the motors hold at its end; torques as fractions of the bound (an action's scale).
+
+    A motor holding ``a`` under the command ``c`` applies ``c + (a - c) e^(-t/T)``, on average
+    ``c + (a - c) β`` with ``β = T/h (1 - e^(-h/T))`` over a period ``h``: so
+    ``c = (wanted - β a) / (1 - β)``, clipped to [-1, 1]. The motors' torque ``a`` is not observed:
+    a controller tracks it from its own commands (the value returned). With ``time_constant`` 0 the
+    command is ``wanted`` and the motors hold it at once."""
+    wanted = np.asarray(wanted, dtype=float)
+    if time_constant <= 0:
+        return wanted, wanted
+    applied = np.asarray(applied, dtype=float)
+    decay = math.exp(-period / time_constant)
+    beta = time_constant / period * (1.0 - decay)
+    command = np.clip((wanted - beta * applied) / (1.0 - beta), -1.0, 1.0)
+    return command, command + (applied - command) * decay

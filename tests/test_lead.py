@@ -1,0 +1,93 @@
+"""MotorLead: a learned policy told the motors' data sheet, its commands leading their lag."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import twinbody_gym  # noqa: F401  (registers the envs)
+from agents.evaluation import run_episode
+from agents.lead import MotorLead
+from agents.registry import POLICIES
+from twinbody_gym.ids import ENV_ID, ROBUST_ENV_ID
+from twinbody_gym.perturbations import ROBUST, lead_command
+
+
+class Constant:
+    """A policy that wants the same torques at every step (one row per observation)."""
+
+    def __init__(self, wanted) -> None:
+        self.wanted = np.asarray(wanted, dtype=np.float32)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = np.asarray(observation)
+        return (self.wanted if obs.ndim == 1 else np.tile(self.wanted, (len(obs), 1))), state
+
+
+def test_the_lagging_motors_apply_on_average_what_the_policy_wants() -> None:
+    """In MuJoCo's first-order motor: the torque at each step's end is the one the wrapper tracks,
+    and its average over the step, from where it started under the command, is the wanted one."""
+    T = 0.01
+    env = gym.make(ENV_ID, motor_time_constant=T)
+    obs, _ = env.reset(seed=0, options={"height": 1.8})
+    wanted = np.array([0.2, -0.1])
+    led = MotorLead.for_env(Constant(wanted), env)
+    h, tau_max, d = env.unwrapped.dt, env.unwrapped.params.tau_max, env.unwrapped.data
+    assert (led.time_constant, led.control_period) == (T, h)
+    start, beta = np.zeros(2), T / h * -math.expm1(-h / T)
+    for k in range(4):
+        command, _ = led.predict(obs, episode_start=np.array([k == 0]))
+        obs, *_ = env.step(command)
+        np.testing.assert_allclose(d.act, led.applied * tau_max, rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose(command + (start - command) * beta, wanted, rtol=1e-6)
+        start = led.applied
+    assert abs(command[0]) < 1.0  # not clipped: the average is exact
+
+
+def test_a_new_drop_starts_the_motors_from_rest_row_by_row() -> None:
+    led = MotorLead(Constant([0.3, 0.3]), time_constant=0.01, control_period=0.01)
+    obs = np.zeros((3, 32))
+    first, _ = led.predict(obs, episode_start=np.ones(3, dtype=bool))
+    second, _ = led.predict(obs, episode_start=np.zeros(3, dtype=bool))
+    assert not np.allclose(first, second)  # the motors hold part of the first command now
+    held = led.applied.copy()
+    third, _ = led.predict(obs, episode_start=np.array([False, True, False]))
+    np.testing.assert_allclose(third[1], first[1])  # row 1: a new drop, its motors at rest
+    going_on = lead_command(np.full(2, 0.3), held[0], 0.01, 0.01)[0]
+    np.testing.assert_allclose(third[[0, 2]], [going_on, going_on], rtol=1e-6)  # rows 0, 2 go on
+
+
+def test_without_a_lag_the_actions_are_the_policys_own() -> None:
+    policy = Constant([0.7, -0.4])
+    led = MotorLead.for_env(policy, gym.make(ENV_ID))
+    for _ in range(3):
+        np.testing.assert_array_equal(led.predict(np.zeros(32))[0], policy.wanted)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"time_constant": -0.01, "control_period": 0.01}, r"time_constant must be a finite number of seconds >= 0, got -0.01"),
+        ({"time_constant": math.nan, "control_period": 0.01}, r"time_constant .* got nan"),
+        ({"time_constant": 0.01, "control_period": 0.0}, r"control_period must be a finite number of seconds > 0, got 0.0"),
+    ],
+)
+def test_bad_data_sheets_are_refused_naming_them(kwargs, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        MotorLead(Constant([0.0, 0.0]), **kwargs)
+
+
+def test_the_led_dagger_lands_a_lagging_drop_the_dagger_misses() -> None:
+    """Drop 3,000,001 of the robustness table with the motors at ``TwinBody-Robust-v0``'s lag: the
+    shipped DAgger misses it, the same network led by the data sheet lands it (``dagger_lead``)."""
+    env = gym.make(ENV_ID, motor_time_constant=ROBUST.motor_time_constant)
+    plain = POLICIES["dagger"].load(env, None, 1)
+    led = POLICIES["dagger_lead"].load(env, None, 1)
+    assert isinstance(led, MotorLead) and led.time_constant == ROBUST.motor_time_constant
+    assert not run_episode(env, plain, 3_000_001, "dagger").success
+    assert run_episode(env, led, 3_000_001, "dagger_lead").success
+    robust = POLICIES["sac_lead"].load(gym.make(ROBUST_ENV_ID), None, 1)
+    assert robust.time_constant == ROBUST.motor_time_constant
