@@ -25,9 +25,9 @@ TwinBody-Case2-v0 --policies dagger``; ``dagger_aimed`` is that DAgger aimed on 
 goals tilted a few degrees off, then each of its members alone, and flies the drop as the first
 flight that lands there). ``dagger_lead``, ``sac_lead`` and ``sac_robust_lead`` are those policies
 told the env's motor time constant, as the expert is, their commands leading the lag
-(``agents.lead``; on an env whose motors act at once, the policies themselves). Parallel workers give torch one thread each (the workers share the
-cores). Errors in the arguments (a missing model file, an unknown policy or env id) print one line
-and exit with status 2.
+(``agents.lead``; on an env whose motors act at once, the policies themselves). Parallel workers
+give torch one thread each (the workers share the cores). Errors in the arguments (a missing model
+file, an unknown policy or env id) print one line and exit with status 2.
 """
 
 from __future__ import annotations

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
+import evaluate
 import twinbody_gym  # noqa: F401  (registers the envs)
 from agents.evaluation import run_episode
 from agents.lead import MotorLead
@@ -91,3 +93,16 @@ def test_the_led_dagger_lands_a_lagging_drop_the_dagger_misses() -> None:
     assert run_episode(env, led, 3_000_001, "dagger_lead").success
     robust = POLICIES["sac_lead"].load(gym.make(ROBUST_ENV_ID), None, 1)
     assert robust.time_constant == ROBUST.motor_time_constant
+
+
+@pytest.mark.parametrize("env_id, same", [(ENV_ID, True), (ROBUST_ENV_ID, False)])
+def test_evaluate_reports_the_led_policy_beside_its_own(env_id: str, same: bool, tmp_path) -> None:
+    """``evaluate.py --policies dagger,dagger_lead``: the same flights where the motors act at once,
+    other flights where they lag."""
+    out = tmp_path / "report.json"
+    argv = ["--env", env_id, "--policies", "dagger,dagger_lead", "--episodes", "3", "--no-cases", "--no-progress"]
+    assert evaluate.main([*argv, "--json", str(out)]) == 0
+    drops = json.loads(out.read_text())["drops"]
+    energy = {p: [d["energy"] for d in drops if d["policy"] == p] for p in ("dagger", "dagger_lead")}
+    assert len(energy["dagger_lead"]) == 3
+    assert (energy["dagger"] == energy["dagger_lead"]) is same
