@@ -359,10 +359,11 @@ def plot(summary: dict[str, Any], path: Path) -> None:
     axes[0].set_ylabel("landing success")
     axes[0].set_ylim(0, 1)
     drawn = [ax for ax in axes if ax.lines]
-    if drawn:
-        drawn[-1].legend(fontsize=7, loc="upper right")
+    if drawn:  # one legend for all panels, below them: inside one it hides the curves
+        handles, labels = drawn[-1].get_legend_handles_labels()
+        fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=len(labels), frameon=False)
     fig.suptitle(f"{summary['drops']} drops per condition, the same for every policy (95% Wilson bands)", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
