@@ -48,6 +48,8 @@ class PolicyEntry:
             is fitted to another env's observation by :class:`ObservationLayout`.
         shipped_by_env: files shipped for some env ids instead of :attr:`shipped` (a policy trained
             on the goal env flies the Table I envs, whose targets are among its goals).
+        file_of: the entry whose file this one flies, wrapped (``dagger_aimed``, ``dagger_lead``:
+            ``dagger``'s): its :attr:`option` points this one at another file too.
     """
 
     name: str
@@ -57,6 +59,7 @@ class PolicyEntry:
     per_env: bool = False
     obs_size: int | None = None
     shipped_by_env: dict[str, Path] = field(default_factory=dict)
+    file_of: str | None = None
 
     def shipped_for(self, env: gym.Env | None) -> Path | None:
         """The file shipped for ``env``'s id."""
@@ -65,7 +68,9 @@ class PolicyEntry:
 
     @property
     def dest(self) -> str | None:
-        """The argparse attribute of :attr:`option`."""
+        """The argparse attribute of :attr:`option` (of :attr:`file_of`'s, for a wrapper)."""
+        if self.file_of is not None:
+            return POLICIES[self.file_of].dest
         return None if self.option is None else self.option.lstrip("-").replace("-", "_")
 
 
@@ -250,9 +255,12 @@ POLICIES: dict[str, PolicyEntry] = {
         PolicyEntry(
             "expert_guided", lambda env, path, drops=1: make_expert(env, path, drops, guided=True), per_env=True
         ),
-        PolicyEntry("dagger_aimed", make_aimed, per_env=True),
+        PolicyEntry("dagger_aimed", make_aimed, per_env=True, file_of="dagger"),
         # Told the motors' data sheet, as the expert is: per env, whose time constant it reads.
-        *(PolicyEntry(f"{base}_lead", led(base), per_env=True) for base in ("dagger", "sac", "sac_robust")),
+        *(
+            PolicyEntry(f"{base}_lead", led(base), per_env=True, file_of=base)
+            for base in ("dagger", "sac", "sac_robust")
+        ),
         PolicyEntry("bc", _imitation("bc"), PRETRAINED_BC, "--bc-model", obs_size=Obs.size),
         PolicyEntry("zero", lambda env, path, drops=1: ZeroTorquePolicy()),
         # A fresh generator per env: each env's draws are reproducible on their own.

@@ -259,13 +259,19 @@ def _expert(policy: str, env: gym.Env) -> ExpertPolicy:
     return expert
 
 
+def _file(policy: str, paths: dict[str, str | None]) -> Path | None:
+    """The file ``policy`` flies: ``paths``' for it, or for its base where it wraps one (``None``:
+    the shipped one)."""
+    path = paths.get(POLICIES[policy].file_of or policy)
+    return None if path is None else Path(path)
+
+
 def _learned(policy: str, env: gym.Env, paths: dict[str, str | None]) -> Any:
     # A per-env policy (one led by the motors' data sheet) is built for each condition's env.
     key = (policy, id(env)) if POLICIES[policy].per_env else (policy, None)
     if key not in _LEARNED:
         one_thread_a_worker()  # the workers share the cores
-        path = paths.get(policy)
-        _LEARNED[key] = POLICIES[policy].load(env, None if path is None else Path(path), 1)
+        _LEARNED[key] = POLICIES[policy].load(env, _file(policy, paths), 1)
     return _LEARNED[key]
 
 
@@ -435,12 +441,12 @@ def main(argv: list[str] | None = None) -> int:
     if set(flown) - set(known) or not flown:
         print(f"error: --conditions from {', '.join(known)}, got {args.conditions!r}")
         return 2
-    paths = {name: args.sac_robust_model for name in ("sac_robust", "sac_robust_lead")}
+    paths = {"sac_robust": args.sac_robust_model}
     probe = gym.make(ENV_ID)
     for p in policies:  # a missing or unreadable file fails now, not in a worker an hour in
         if arm(p)[0] not in EXPERTS:
             try:
-                POLICIES[p].load(probe, None if paths.get(p) is None else Path(paths[p]), 1)
+                POLICIES[p].load(probe, _file(p, paths), 1)
             except PolicyLoadError as err:
                 print(f"error: {err}")
                 return 2

@@ -81,6 +81,7 @@ def test_other_drops_and_all_but_one_group(tmp_path: Path, capsys) -> None:
         (["--levels", "0,1"], "--levels positive numbers (got '0,1')"),
         (["--conditions", "motors@9", "--policies", "zero"], "--conditions from nominal"),
         (["--policies", "sac_robust", "--sac-robust-model", "missing.zip"], "model file not found: missing.zip"),
+        (["--policies", "sac_robust_lead", "--sac-robust-model", "missing.zip"], "model file not found: missing.zip"),
         (["--expert-option", "cat=1"], "--expert-option must be KEY=VALUE with KEY one of replan_budget"),
         (["--expert-option", "replan_budget=-0.1"], "--expert-option replan_budget must be a number > 0, got '-0.1'"),
         (["--expert-option", "replan_budget=0.06", "--policies", "expert"], "is for re-planning experts, not expert"),

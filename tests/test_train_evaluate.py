@@ -183,6 +183,10 @@ def test_train_errors_exit_2(tmp_path: Path, short_run: Path, capsys) -> None:
         (["--episodes", "0", "--policies", "zero"], "--episodes must be >= 1"),
         (["--bc-model", "missing/bc.pt", "--policies", "bc"], "BC model missing/bc.pt does not exist"),
         (["--dagger-model", "missing/d.pt", "--policies", "dagger"], "DAgger model missing/d.pt does not exist"),
+        # The wrappers of a policy fly the file its option names (agents.registry.PolicyEntry.file_of).
+        (["--dagger-model", "missing/d.pt", "--policies", "dagger_lead"], "DAgger model missing/d.pt does not exist"),
+        (["--dagger-model", "missing/d.pt", "--policies", "dagger_aimed"], "DAgger model missing/d.pt does not exist"),
+        (["--sac-robust-model", "missing/r.zip", "--policies", "sac_robust_lead"], "model file not found: missing/r.zip"),
         (
             ["--dagger-model", "agents/pretrained/bc_TwinBody-v0.pt", "--policies", "dagger"],
             "agents/pretrained/bc_TwinBody-v0.pt holds neither a DAgger nor a DAgger ensemble model",
