@@ -163,7 +163,7 @@ def evaluate(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
 
     env = make_flat(args.env)
     for n in names:  # a bad file fails fast, before any drop is flown
-        if not POLICIES[n].per_env:
+        if not POLICIES[n].per_env or POLICIES[n].dest is not None:  # (not the experts: seconds to build)
             policy(n, env)
     backend = backend_from_args(args, items=len(seeds))
     # The expert first: the other policies' energy ratios are taken against it.

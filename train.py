@@ -73,6 +73,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="learn a residual on this imitation policy: 'dagger' (the shipped one, the default), a BC/DAgger "
         ".pt file, or 'none' (SAC flies alone)",
     )
+    parser.add_argument(
+        "--lead-motors",
+        action="store_true",
+        help="act in wanted torques, led through the env's motor lag (SACConfig.lead_motors, agents.lead)",
+    )
     parser.add_argument("--config", type=Path, default=None, help="start from this config.json instead of the defaults")
     parser.add_argument("--out", type=Path, default=None, help="run folder (default a fresh one under runs/)")
     parser.add_argument("--resume", type=Path, default=None, metavar="DIR", help="continue the run in DIR")
@@ -92,6 +97,7 @@ def build_config(args: argparse.Namespace) -> SACConfig:
         "demo_library": args.demo_library,
         "demo_solve": args.demo_solve or None,
         "residual_of": args.residual_of,
+        "lead_motors": args.lead_motors or None,
     }
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if args.residual_of == "none":

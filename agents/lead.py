@@ -11,6 +11,9 @@ wanted torque, and on an env whose motors act at once the wrapper changes no act
 
     env = gym.make("TwinBody-Robust-v0")
     policy = MotorLead.for_env(load_dagger(PRETRAINED_DAGGER), env)   # evaluate.py's dagger_lead
+
+:class:`LeadAction` is the same lead on the env's side, for training: an agent trained behind it
+acts in wanted torques (``SACConfig.lead_motors``), and is flown led by :class:`MotorLead`.
 """
 
 from __future__ import annotations
@@ -23,6 +26,14 @@ import numpy as np
 
 from twinbody_gym.perturbations import lead_command
 from twinbody_gym.posture import Array
+
+
+def data_sheet(env: gym.Env) -> tuple[float, float]:
+    """``env``'s motors' time constant (s; the specification, not an episode's draw; 0 where the env
+    has no perturbations) and its control period (s)."""
+    base = env.unwrapped
+    perturbations = getattr(base, "perturbations", None)
+    return (0.0 if perturbations is None else perturbations.motor_time_constant), base.dt
 
 
 class MotorLead:
@@ -47,9 +58,7 @@ class MotorLead:
     def for_env(cls, policy: Any, env: gym.Env) -> MotorLead:
         """``policy`` led by ``env``'s data sheet: its motors' time constant (the specification, not an
         episode's draw; 0 where the env has no perturbations) and its control period."""
-        base = env.unwrapped
-        perturbations = getattr(base, "perturbations", None)
-        return cls(policy, 0.0 if perturbations is None else perturbations.motor_time_constant, base.dt)
+        return cls(policy, *data_sheet(env))
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         actions, state = self.policy.predict(
@@ -69,3 +78,25 @@ class MotorLead:
                 self.applied[starts] = 0.0
         command, self.applied = lead_command(wanted, self.applied, self.time_constant, self.control_period)
         return command.astype(np.asarray(actions).dtype), state
+
+
+class LeadAction(gym.ActionWrapper):
+    """``env`` whose actions are wanted torques: each is commanded as :class:`MotorLead` commands it,
+    by ``env``'s data sheet (:func:`data_sheet`), the motors' torque tracked from rest at each reset.
+    An agent trained behind it learns what the lead leaves (model errors, noise, spin), not the lag
+    itself; flown by ``MotorLead.for_env`` on the bare env it makes the same commands."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.time_constant, self.control_period = data_sheet(env)
+        self.applied = np.zeros(env.action_space.shape)
+
+    def reset(self, **kwargs):
+        self.applied = np.zeros(self.env.action_space.shape)
+        return self.env.reset(**kwargs)
+
+    def action(self, action):
+        if self.time_constant <= 0:
+            return action
+        command, self.applied = lead_command(action, self.applied, self.time_constant, self.control_period)
+        return command.astype(np.float32)

@@ -77,7 +77,8 @@ class PolicyEntry:
 def load_sac(env: gym.Env | None, path: Path | None, drops: int = 1) -> Any:
     """The learned policy: SAC, or the algorithm its run's configuration names (TQC, CrossQ), read
     from ``config.json`` of its run folder or the ``.config.json`` beside it; a residual run is
-    wrapped around its imitation policy."""
+    wrapped around its imitation policy, and a run trained in wanted torques (``lead_motors``) is
+    led by ``env``'s motors (:class:`agents.lead.MotorLead`), as it was in training."""
     from agents.models import load_model
     from agents.sac import ABSENT_MEANS_OFF, CONFIG_FILE, PRETRAINED_MODEL, SACConfig
 
@@ -88,15 +89,21 @@ def load_sac(env: gym.Env | None, path: Path | None, drops: int = 1) -> Any:
         configs = [path.with_suffix(".config.json"), path.parent / CONFIG_FILE, path.parent.parent / CONFIG_FILE]
         # No configuration at all: as one that lacks every field (SAC alone, ABSENT_MEANS_OFF).
         config = next((SACConfig.read(c) for c in configs if c.is_file()), SACConfig(**ABSENT_MEANS_OFF))
-        model = load_model(config, path, device="cpu")
-        if config.residual_of is None:
-            return model
-        from agents.residual import ResidualPolicy, load_imitation
+        policy = load_model(config, path, device="cpu")
+        if config.residual_of is not None:
+            from agents.residual import ResidualPolicy, load_imitation
 
-        base = load_imitation(config.residual_of, config.residual_of_sha256)
-        return ResidualPolicy(base, model, config.residual_scale)
+            base = load_imitation(config.residual_of, config.residual_of_sha256)
+            policy = ResidualPolicy(base, policy, config.residual_scale)
     except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError, OSError) as err:
         raise PolicyLoadError(f"cannot read model file {path}: {type(err).__name__}: {err}") from None
+    if not config.lead_motors:
+        return policy
+    from agents.lead import MotorLead
+
+    if env is None:
+        raise PolicyLoadError(f"model {path} acts in wanted torques (lead_motors): it needs the env whose motors it leads")
+    return MotorLead.for_env(policy, env)
 
 
 def _imitation(kind: str) -> Callable[[gym.Env | None, Path | None, int], Any]:
@@ -178,7 +185,10 @@ def led(base: str) -> Callable[[gym.Env | None, Path | None, int], Any]:
         if env is None:
             raise PolicyLoadError(f"the {base}_lead policy needs the env whose motors it leads")
         entry = POLICIES[base]
-        return MotorLead.for_env(for_observation(entry.load(env, path, drops), entry, env), env)
+        policy = entry.load(env, path, drops)
+        if isinstance(policy, MotorLead):  # trained in wanted torques: led already
+            return policy
+        return MotorLead.for_env(for_observation(policy, entry, env), env)
 
     return load
 
@@ -229,12 +239,14 @@ def for_observation(policy: Any, entry: PolicyEntry, env: gym.Env) -> Any:
 POLICIES: dict[str, PolicyEntry] = {
     e.name: e
     for e in (
-        PolicyEntry("sac", load_sac, PRETRAINED_MODEL, "--model", obs_size=Obs.size),
+        # Per env: a model trained in wanted torques is led by each env's motors (load_sac).
+        PolicyEntry("sac", load_sac, PRETRAINED_MODEL, "--model", per_env=True, obs_size=Obs.size),
         PolicyEntry(
             "sac_robust",
             lambda env, path, drops=1: load_sac(env, path or PRETRAINED_ROBUST_SAC, drops),
             PRETRAINED_ROBUST_SAC,
             "--sac-robust-model",
+            per_env=True,
             obs_size=Obs.size,
         ),
         PolicyEntry(

@@ -122,6 +122,10 @@ class SACConfig:
     # the prior, as a KL term to it would: the critics learn what leaving the prior costs, so the
     # actor leaves it only where the landing pays; agents.residual.ResidualCost).
     residual_cost: float = 0.5
+    # The actions are wanted torques, commanded through the motors' lag by the env's data sheet
+    # (agents.lead.LeadAction; flown led, agents.lead.MotorLead): the agent learns what the lead
+    # leaves, not the lag. No effect on an env whose motors act at once.
+    lead_motors: bool = False
 
     def __post_init__(self) -> None:
         for name in (
@@ -167,6 +171,11 @@ class SACConfig:
             )
         if not (isinstance(self.residual_scale, int | float) and 0 < self.residual_scale <= 2):
             raise ValueError(f"residual_scale must be in (0, 2], got {self.residual_scale!r}")
+        if not isinstance(self.lead_motors, bool):
+            raise ValueError(f"lead_motors must be True or False, got {self.lead_motors!r}")
+        if self.lead_motors and self.demo_solve:
+            # The solving expert leads the lag itself: its commands are not the wanted torques.
+            raise ValueError("lead_motors cannot be combined with demo_solve (the expert's commands already lead the lag)")
         if not isinstance(self.actor_warmup, int | np.integer) or self.actor_warmup < 0:
             raise ValueError(f"actor_warmup must be an integer >= 0, got {self.actor_warmup!r}")
         if not (isinstance(self.residual_cost, int | float) and 0 <= self.residual_cost < np.inf):
@@ -313,6 +322,10 @@ def make_env(config: SACConfig, residual: bool = True) -> gym.Env:
     :class:`agents.residual.ResidualAction` if the run is a residual on an imitation policy (and
     ``residual``: the expert's demonstrations are flown without it)."""
     env = gym.make(config.env_id, **config.env_kwargs)
+    if config.lead_motors:  # innermost: the residual's and the demonstrations' actions are wanted torques
+        from agents.lead import LeadAction
+
+        env = LeadAction(env)
     if config.residual_of is None or not residual:
         return env
     from agents.residual import ResidualAction, load_imitation  # torch: only for residual runs

@@ -12,9 +12,10 @@ import pytest
 import evaluate
 import twinbody_gym  # noqa: F401  (registers the envs)
 from agents.evaluation import run_episode
-from agents.lead import MotorLead
+from agents.lead import LeadAction, MotorLead
 from agents.registry import POLICIES
 from twinbody_gym.ids import ENV_ID, ROBUST_ENV_ID
+from twinbody_gym.observation import Obs
 from twinbody_gym.perturbations import ROBUST, lead_command
 
 
@@ -106,3 +107,85 @@ def test_evaluate_reports_the_led_policy_beside_its_own(env_id: str, same: bool,
     energy = {p: [d["energy"] for d in drops if d["policy"] == p] for p in ("dagger", "dagger_lead")}
     assert len(energy["dagger_lead"]) == 3
     assert (energy["dagger"] == energy["dagger_lead"]) is same
+
+
+def test_behind_lead_action_the_env_gets_the_commands_motor_lead_makes() -> None:
+    """``LeadAction`` (training) and ``MotorLead`` (flying) lead alike: a policy of wanted torques
+    behind the wrapper sends the lagging env the led policy's commands, from rest at each reset;
+    where the motors act at once the wrapper changes no action."""
+
+    class Turning:  # wanted torques that change with the state
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            return np.tanh(3 * np.asarray(observation)[..., Obs.theta_R] + 0.3).astype(np.float32), state
+
+    def commands(env: gym.Env, policy) -> list[np.ndarray]:
+        sent, step = [], env.unwrapped.step
+
+        def spy(action):
+            sent.append(np.array(action))
+            return step(action)
+
+        env.unwrapped.step = spy
+        for seed in (5, 6):  # two drops: the second starts the motors from rest again
+            obs, _ = env.reset(seed=seed)
+            start, done = True, False
+            while not done:
+                action, _ = policy.predict(obs, episode_start=np.array([start]))
+                obs, _, terminated, truncated, _ = env.step(action)
+                start, done = False, terminated or truncated
+        return sent
+
+    flown = gym.make(ROBUST_ENV_ID)
+    led = commands(flown, MotorLead.for_env(Turning(), flown))
+    wrapped = LeadAction(gym.make(ROBUST_ENV_ID))
+    assert (wrapped.time_constant, wrapped.control_period) == (ROBUST.motor_time_constant, flown.unwrapped.dt)
+    behind = commands(wrapped, Turning())
+    assert len(led) == len(behind) > 40
+    np.testing.assert_array_equal(np.array(led), np.array(behind))
+    wanted = Turning().predict(gym.make(ROBUST_ENV_ID).reset(seed=5)[0])[0]
+    assert not np.allclose(behind[0], wanted)  # the lag is led: the first command overshoots the wish
+    nominal = LeadAction(gym.make(ENV_ID))
+    nominal.reset(seed=0)
+    assert nominal.action(wanted) is wanted
+
+
+def test_a_run_trained_in_wanted_torques_is_flown_led(tmp_path) -> None:
+    """``train.py --lead-motors``: the config records it, the training env has ``LeadAction`` around
+    the bare env, and the model is loaded led by each env's data sheet (and led once: its ``_lead``
+    entry is the same policy); without an env to read the data sheet from, loading says so."""
+    import train
+    from agents.registry import PolicyLoadError, load_sac
+    from agents.residual import ResidualAction, ResidualPolicy
+    from agents.sac import SACConfig, make_env
+
+    run = tmp_path / "run"
+    argv = ["--env", ROBUST_ENV_ID, "--lead-motors", "--timesteps", "200", "--demo-drops", "10"]
+    assert train.main([*argv, "--eval-freq", "200", "--eval-episodes", "2", "--out", str(run), "--no-progress"]) == 0
+    config = SACConfig.load(run)
+    assert config.lead_motors and config.env_id == ROBUST_ENV_ID
+    env = make_env(config)
+    assert isinstance(env, ResidualAction) and isinstance(env.env, LeadAction) and env.env.time_constant > 0
+    robust = gym.make(ROBUST_ENV_ID)
+    policy = POLICIES["sac_robust"].load(robust, run / "model.zip", 1)
+    assert isinstance(policy, MotorLead) and isinstance(policy.policy, ResidualPolicy)
+    assert policy.time_constant == ROBUST.motor_time_constant
+    again = POLICIES["sac_robust_lead"].load(robust, run / "model.zip", 1)
+    assert isinstance(again, MotorLead) and isinstance(again.policy, ResidualPolicy)  # not led twice
+    nominal = POLICIES["sac_robust"].load(gym.make(ENV_ID), run / "model.zip", 1)
+    assert nominal.time_constant == 0.0
+    with pytest.raises(PolicyLoadError, match=r"model .*model\.zip acts in wanted torques \(lead_motors\)"):
+        load_sac(None, run / "model.zip")
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"lead_motors": "yes"}, r"lead_motors must be True or False, got 'yes'"),
+        ({"lead_motors": True, "demo_solve": True}, r"lead_motors cannot be combined with demo_solve"),
+    ],
+)
+def test_bad_lead_settings_are_refused(kwargs, message) -> None:
+    from agents.sac import SACConfig
+
+    with pytest.raises(ValueError, match=message):
+        SACConfig(**kwargs)

@@ -199,6 +199,22 @@ def test_evaluate_errors_exit_2(argv: list[str], message: str, capsys) -> None:
     assert message in err and len(err.splitlines()) == 1
 
 
+@pytest.mark.parametrize("policy, option", [("sac_robust_lead", "--sac-robust-model"), ("dagger_lead", "--dagger-model")])
+def test_a_bad_file_of_a_policy_built_per_env_fails_before_the_expert_flies(policy, option, monkeypatch, capsys) -> None:
+    """The expert flies first and takes minutes: a missing file of a policy built per env (a led
+    policy) is reported before it is built."""
+    import dataclasses
+
+    from agents.registry import POLICIES
+
+    def no_expert(*args, **kwargs):
+        raise AssertionError("the expert was built before the bad file was reported")
+
+    monkeypatch.setitem(POLICIES, "expert", dataclasses.replace(POLICIES["expert"], load=no_expert))
+    assert evaluate.main([option, "missing/file", "--policies", f"expert,{policy}", "--episodes", "1", "--no-cases"]) == 2
+    assert "missing/file" in capsys.readouterr().err
+
+
 def test_the_default_report_is_the_readme_table_and_every_policy_can_be_asked_for() -> None:
     from agents.registry import POLICIES
 
