@@ -3,6 +3,7 @@
     python train.py                          # the default configuration (agents/sac.py: SACConfig)
     python train.py --timesteps 50000 --seed 1 --out runs/try
     python train.py --resume runs/try        # continue from its last checkpoint, replay buffer included
+    python train.py --env TwinBody-Robust-v0 --lead-motors   # act in wanted torques, led through the motors' lag
 
 Before the first update the replay buffer takes the expert's flights of the plan library's drops
 (``--demo-library FILE``, default the shipped library; ``--demo-solve`` solves ``--demo-drops``

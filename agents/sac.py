@@ -124,7 +124,8 @@ class SACConfig:
     residual_cost: float = 0.5
     # The actions are wanted torques, commanded through the motors' lag by the env's data sheet
     # (agents.lead.LeadAction; flown led, agents.lead.MotorLead): the agent learns what the lead
-    # leaves, not the lag. No effect on an env whose motors act at once.
+    # leaves, not the lag. No effect on an env whose motors act at once. On TwinBody-Robust-v0 two
+    # seeds land what the default run led after training lands (docs/results.md, 0.32.0).
     lead_motors: bool = False
 
     def __post_init__(self) -> None:

@@ -21,7 +21,7 @@ With ``replanning``, :func:`guided_expert` is the re-planning expert
 first plan, and plans that end with the R-body :data:`REPLAN_CLEARANCE` clear of an R-body touch
 rather than 1 mm: ``evaluate.py --policies expert_replan`` (0.26.0). On ``TwinBody-Robust-v0``'s
 30 robustness drops it lands 19, 20 and 14 at half, once and twice its level against the plan-once
-expert's 17, 14 and 12 (on 60 drops 40, 38, 27 against 36, 31, 27), its re-plans in 40 ms median,
+expert's 17, 14 and 12 (on 120 drops 84, 80, 58 against 77, 69, 51), its re-plans in 40 ms median,
 48 ms p95 (``bench/robustness.py``).
 """
 

@@ -14,7 +14,7 @@ from gymnasium.envs.registration import register
 from twinbody_gym.ids import CASE_ENV_IDS, ENV_ID, ENV_IDS, GOAL_ENV_ID, ROBUST_ENV_ID
 from twinbody_gym.params import TwinBodyParams
 
-__version__ = "0.31.0"
+__version__ = "0.32.0"
 
 _ENTRY_POINT = "twinbody_gym.envs.twinbody_v0:TwinBodyEnv"
 # No TimeLimit at registration: the env truncates by itself after `max_flight_time` seconds (3 s),
