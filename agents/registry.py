@@ -186,9 +186,8 @@ def led(base: str) -> Callable[[gym.Env | None, Path | None, int], Any]:
             raise PolicyLoadError(f"the {base}_lead policy needs the env whose motors it leads")
         entry = POLICIES[base]
         policy = entry.load(env, path, drops)
-        if isinstance(policy, MotorLead):  # trained in wanted torques: led already
-            return policy
-        return MotorLead.for_env(for_observation(policy, entry, env), env)
+        fitted = for_observation(policy, entry, env)
+        return fitted if isinstance(policy, MotorLead) else MotorLead.for_env(fitted, env)  # led once
 
     return load
 

@@ -14,9 +14,10 @@ import twinbody_gym  # noqa: F401  (registers the envs)
 from agents.evaluation import run_episode
 from agents.lead import LeadAction, MotorLead
 from agents.registry import POLICIES
-from twinbody_gym.ids import ENV_ID, ROBUST_ENV_ID
+from twinbody_gym.ids import ENV_ID, GOAL_ENV_ID, ROBUST_ENV_ID
 from twinbody_gym.observation import Obs
 from twinbody_gym.perturbations import ROBUST, lead_command
+from twinbody_gym.wrappers import make_flat
 
 
 class Constant:
@@ -173,6 +174,9 @@ def test_a_run_trained_in_wanted_torques_is_flown_led(tmp_path) -> None:
     assert isinstance(again, MotorLead) and isinstance(again.policy, ResidualPolicy)  # not led twice
     nominal = POLICIES["sac_robust"].load(gym.make(ENV_ID), run / "model.zip", 1)
     assert nominal.time_constant == 0.0
+    goal = make_flat(GOAL_ENV_ID)  # a longer observation: fitted to the model's, and still led once
+    action, _ = POLICIES["sac_robust_lead"].load(goal, run / "model.zip", 1).predict(goal.reset(seed=0)[0])
+    assert action.shape == (2,) and np.all(np.abs(action) <= 1)
     with pytest.raises(PolicyLoadError, match=r"model .*model\.zip acts in wanted torques \(lead_motors\)"):
         load_sac(None, run / "model.zip")
 
